@@ -1,0 +1,1 @@
+"""xyt_calibration."""
