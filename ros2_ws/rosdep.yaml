@@ -1,0 +1,9 @@
+# rosdep keys this workspace needs that rosdistro does not define.
+# Add with:  echo "yaml file://$PWD/ros2_ws/rosdep.yaml" | sudo tee /etc/ros/rosdep/sources.list.d/50-xyt.list && rosdep update
+python3-rosbags-pip:
+  debian:
+    pip:
+      packages: [rosbags]
+  ubuntu:
+    pip:
+      packages: [rosbags]
