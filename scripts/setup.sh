@@ -51,6 +51,9 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 mkdir -p "$LOG_DIR"
 VPY="$VENV/bin/python"
+# one set-up at a time on this venv (parallel test runs may all call it)
+exec 9>"$VENV/.setup.lock"
+flock -w 900 9 || die "another set-up has held $VENV/.setup.lock for 15 minutes"
 
 # --- 3. Python packages (pinned) -----------------------------------------------
 REQ_STAMP="$(hash_of "$ROOT/requirements/requirements.txt" "$ROOT/requirements/constraints.txt"; echo "$PYVER")"

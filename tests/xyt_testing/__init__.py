@@ -1,0 +1,1 @@
+"""Test helpers shared by every package's tests (ROS domain isolation, nodes, processes)."""

@@ -1,0 +1,244 @@
+"""rclpy helpers for tests: an in-process node spun in a background thread, and
+nodes started as separate processes (the way `ros2 run` starts them).
+
+Every wait takes a timeout and waits on an event, never on a fixed sleep, so
+tests stay correct on a loaded two-core machine.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+
+from xyt_testing.domain import claim_domain_id
+
+DEFAULT_TIMEOUT = 30.0
+
+
+class WaitTimeout(AssertionError):
+    """A test wait ran out of time."""
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float = DEFAULT_TIMEOUT, what: str = "") -> Any:
+    """Poll `predicate` (cheaply, every 10 ms) until it is truthy; return its value."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise WaitTimeout(f"timed out after {timeout:.0f} s waiting for {what or predicate}")
+        time.sleep(0.01)
+
+
+def wait_future(future: Any, timeout: float = DEFAULT_TIMEOUT, what: str = "future") -> Any:
+    """Wait for an rclpy Future completed by the harness's executor thread."""
+    done = threading.Event()
+    future.add_done_callback(lambda _f: done.set())
+    if not done.wait(timeout):
+        raise WaitTimeout(f"timed out after {timeout:.0f} s waiting for {what}")
+    return future.result()
+
+
+class RosHarness:
+    """A context, a node and a multi-threaded executor spinning in a thread."""
+
+    def __init__(self, name: str = "xyt_test", *, use_sim_time: bool = False) -> None:
+        claim_domain_id()
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = Node(
+            name,
+            context=self.context,
+            parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)],
+        )
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name="ros-harness", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - shutdown races end the spin
+            pass
+
+    # -- topics ----------------------------------------------------------------
+    def collect(self, msg_type: type, topic: str, qos: QoSProfile | int = 10) -> list[Any]:
+        """Subscribe to `topic` and return the (growing) list of messages received."""
+        received: list[Any] = []
+        self.node.create_subscription(msg_type, topic, received.append, qos)
+        return received
+
+    def wait_for_message(
+        self,
+        msg_type: type,
+        topic: str,
+        predicate: Callable[[Any], bool] = lambda _m: True,
+        timeout: float = DEFAULT_TIMEOUT,
+        qos: QoSProfile | int = 10,
+    ) -> Any:
+        """Return the first message on `topic` that satisfies `predicate`."""
+        got: list[Any] = []
+        event = threading.Event()
+
+        def callback(msg: Any) -> None:
+            if not event.is_set() and predicate(msg):
+                got.append(msg)
+                event.set()
+
+        sub = self.node.create_subscription(msg_type, topic, callback, qos)
+        try:
+            if not event.wait(timeout):
+                raise WaitTimeout(f"no matching message on {topic} within {timeout:.0f} s")
+            return got[0]
+        finally:
+            self.node.destroy_subscription(sub)
+
+    # -- services and actions ---------------------------------------------------
+    def call(
+        self, srv_type: type, name: str, request: Any, timeout: float = DEFAULT_TIMEOUT
+    ) -> Any:
+        """Call a service (waiting for it to appear) and return the response."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise WaitTimeout(f"service {name} not available within {timeout:.0f} s")
+            return wait_future(client.call_async(request), timeout, f"response of {name}")
+        finally:
+            self.node.destroy_client(client)
+
+    def action_client(
+        self, action_type: type, name: str, timeout: float = DEFAULT_TIMEOUT
+    ) -> ActionClient:
+        """An action client whose server is known to be up."""
+        client = ActionClient(self.node, action_type, name)
+        if not client.wait_for_server(timeout_sec=timeout):
+            raise WaitTimeout(f"action server {name} not available within {timeout:.0f} s")
+        return client
+
+    def send_goal(
+        self,
+        client: ActionClient,
+        goal: Any,
+        timeout: float = DEFAULT_TIMEOUT,
+        feedback: Callable[[Any], None] | None = None,
+    ) -> Any:
+        """Send a goal; return its goal handle (check `.accepted`)."""
+        return wait_future(
+            client.send_goal_async(goal, feedback_callback=feedback), timeout, "goal response"
+        )
+
+    def result(self, goal_handle: Any, timeout: float = DEFAULT_TIMEOUT) -> Any:
+        """Wait for an accepted goal's result (`.status`, `.result`)."""
+        return wait_future(goal_handle.get_result_async(), timeout, "action result")
+
+    def close(self) -> None:
+        """Stop spinning and shut the context down."""
+        try:
+            self.executor.shutdown(timeout_sec=5.0)
+        finally:
+            self.node.destroy_node()
+            if self.context.ok():
+                rclpy.shutdown(context=self.context)
+            self._thread.join(timeout=5.0)
+
+
+def executable_path(package: str, executable: str) -> Path:
+    """Resolve an executable as ros2run does: <ament index prefix>/lib/<package>/<executable>."""
+    from ament_index_python.packages import get_package_prefix
+
+    path = Path(get_package_prefix(package)) / "lib" / package / executable
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise FileNotFoundError(f"no executable '{executable}' in package '{package}' ({path})")
+    return path
+
+
+class NodeProcess:
+    """An executable of a package running as its own process, logs in a file."""
+
+    def __init__(
+        self,
+        package: str,
+        executable: str,
+        args: Iterable[str] = (),
+        *,
+        params: dict[str, Any] | None = None,
+        log_dir: Path | None = None,
+        env: dict[str, str] | None = None,
+        script: Path | None = None,
+    ) -> None:
+        claim_domain_id()
+        program = script if script is not None else executable_path(package, executable)
+        cmd = [sys.executable, str(program), *args]
+        if params:
+            cmd += ["--ros-args"] + [
+                x for k, v in params.items() for x in ("-p", f"{k}:={_param(v)}")
+            ]
+        log_dir = log_dir or Path(os.environ.get("XYT_TEST_LOG_DIR", "/tmp/xyt-test-logs"))
+        log_dir.mkdir(parents=True, exist_ok=True)
+        self.log_path = log_dir / f"{executable}-{os.getpid()}-{time.monotonic_ns()}.log"
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
+        self.cmd = cmd
+        self.proc = subprocess.Popen(
+            cmd,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
+            start_new_session=True,
+        )
+
+    @property
+    def returncode(self) -> int | None:
+        return self.proc.poll()
+
+    def output(self) -> str:
+        """Everything the process printed so far."""
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def wait(self, timeout: float = DEFAULT_TIMEOUT) -> int:
+        """Wait for the process to exit by itself; return its exit code."""
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired as exc:
+            raise WaitTimeout(f"{self.cmd[1]} still running after {timeout:.0f} s") from exc
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT (clean shutdown), then SIGTERM, then SIGKILL; return the exit code."""
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if self.proc.poll() is not None:
+                break
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                continue
+        self._log.close()
+        return self.proc.wait()
+
+
+def _param(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_param(v) for v in value) + "]"
+    return str(value)
