@@ -1,0 +1,495 @@
+"""sim_stage: the driver node's ROS interface on a simulated XYΘ micropositioner.
+
+Same topics, actions and services as `driver_node` (docs/conventions.md), backed
+by `xyt_driver.sim_model.SimulatedStage` with known true parameters. Also
+publishes the true tool tip (`/xyt/sim/ground_truth/tool_tip`, for tests and
+benchmarks only) and, with `publish_clock`, the simulated clock on `/clock`
+running `time_scale` times faster than real time, so the whole graph
+(`use_sim_time:=true`) runs in simulated time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import threading
+import time
+
+import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from xyt_calibration.kinematics import JointLimits, KinematicParameters, UnreachableError
+from xyt_interfaces.action import MoveJoints, Reference
+from xyt_interfaces.srv import GetControllerInfo
+
+from xyt_driver.sim_model import AXES, JOINT_NAMES, SimulatedStage, StageNoise
+
+# name -> (default, description); every one is validated in _validate()
+PARAMETERS: dict[str, tuple[object, str]] = {
+    "time_scale": (1.0, "simulated seconds per real second (with publish_clock)"),
+    "publish_clock": (False, "publish /clock (simulated time) from this node"),
+    "clock_rate": (200.0, "[Hz, real time] rate of /clock, ground truth and the physics tick"),
+    "publish_rate": (50.0, "[Hz, simulated time] joint state rate"),
+    "true_gamma": (-0.0096, "[rad] true gamma (paper Table II)"),
+    "true_length": (86.9e-6, "[m] true L (paper Table II)"),
+    "true_tau": (4.310, "[rad] true tau (paper Table II)"),
+    "x_min": (-7.5e-3, "[m] X soft limit"),
+    "x_max": (7.5e-3, "[m] X soft limit"),
+    "y_min": (-7.5e-3, "[m] Y soft limit"),
+    "y_max": (7.5e-3, "[m] Y soft limit"),
+    "theta_min": (-2 * math.pi, "[rad] Theta soft limit"),
+    "theta_max": (2 * math.pi, "[rad] Theta soft limit"),
+    "initial_x": (0.0, "[m] X at start"),
+    "initial_y": (0.0, "[m] Y at start"),
+    "initial_theta": (0.0, "[rad] Theta at start"),
+    "velocity": (1.0e-3, "[m/s] linear axes velocity"),
+    "angular_velocity": (math.radians(45.0), "[rad/s] rotary axis velocity"),
+    "settle_time": (0.05, "[s] settling after motion before on target"),
+    "repeatability": (0.1e-6, "[m] 1-sigma end-of-move error, linear axes"),
+    "angular_repeatability": (2e-6, "[rad] 1-sigma end-of-move error, rotary axis"),
+    "resolution": (7e-9, "[m] linear encoder resolution"),
+    "angular_resolution": (math.radians(1e-6), "[rad] rotary encoder resolution"),
+    "backlash": (0.2e-6, "[m] linear axes backlash"),
+    "drift_x": (0.0, "[m/s] thermal drift of the tool tip, robot x"),
+    "drift_y": (0.0, "[m/s] thermal drift of the tool tip, robot y"),
+    "seed": (0, "random seed of the noise"),
+    "start_referenced": (True, "axes start referenced (a real stage needs /xyt/reference first)"),
+    "reference_time": (2.0, "[s] duration of a simulated reference move"),
+    "default_timeout": (0.0, "[s] move timeout when the goal gives none; 0 = from distance"),
+    "fault_abort_next_move": (False, "fault injection: abort the next move (runtime settable)"),
+    "fault_stuck_axis": ("", "fault injection: 'x', 'y' or 'theta' never reaches target"),
+}
+RUNTIME = {"fault_abort_next_move", "fault_stuck_axis", "drift_x", "drift_y"}
+
+
+class SimStage(Node):
+    """The simulated micropositioner node."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__("sim_stage", **kwargs)
+        for name, (default, text) in PARAMETERS.items():
+            self.declare_parameter(
+                name, default, ParameterDescriptor(description=text, read_only=name not in RUNTIME)
+            )
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self._validate(p)
+        self.p = p
+        self._lock = threading.RLock()
+        self.stage = SimulatedStage(
+            params=KinematicParameters(p["true_gamma"], p["true_length"], p["true_tau"]),
+            limits=JointLimits(
+                p["x_min"], p["x_max"], p["y_min"], p["y_max"], p["theta_min"], p["theta_max"]
+            ),
+            velocity_m_s=p["velocity"],
+            velocity_rad_s=p["angular_velocity"],
+            settle_s=p["settle_time"],
+            noise=StageNoise(
+                p["repeatability"],
+                p["angular_repeatability"],
+                p["resolution"],
+                p["angular_resolution"],
+                p["backlash"],
+                p["drift_x"],
+                p["drift_y"],
+            ),
+            seed=p["seed"],
+            initial=(p["initial_x"], p["initial_y"], p["initial_theta"]),
+        )
+        if p["fault_stuck_axis"]:
+            self.stage.set_stuck(p["fault_stuck_axis"])
+        self.referenced = [bool(p["start_referenced"])] * 3
+        self._goal_active = False
+        self._stop_event = threading.Event()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        # simulated time: epoch-like start, advancing time_scale x real time
+        self._wall0 = time.monotonic()
+        self._sim0 = time.time()
+        group = ReentrantCallbackGroup()
+        self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self.joint_pub = self.create_publisher(JointState, "/xyt/joint_states", 10)
+        self.truth_pub = self.create_publisher(PointStamped, "/xyt/sim/ground_truth/tool_tip", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.clock_pub = (
+            self.create_publisher(
+                ClockMsg, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+            )
+            if p["publish_clock"]
+            else None
+        )
+        self._last_js = -math.inf
+        self._last_diag = -math.inf
+        self._js_count = 0
+        self._js_rate = 0.0
+        self._rate_window = (self.now_s(), 0)
+        self.create_timer(
+            1.0 / p["clock_rate"], self._tick, callback_group=group, clock=self._wall_clock
+        )
+        ActionServer(
+            self,
+            MoveJoints,
+            "/xyt/move_joints",
+            self._execute_move,
+            goal_callback=lambda _g: GoalResponse.ACCEPT,
+            cancel_callback=lambda _g: CancelResponse.ACCEPT,
+            callback_group=group,
+        )
+        ActionServer(
+            self,
+            Reference,
+            "/xyt/reference",
+            self._execute_reference,
+            cancel_callback=lambda _g: CancelResponse.ACCEPT,
+            callback_group=group,
+        )
+        self.create_service(Trigger, "/xyt/stop", self._on_stop, callback_group=group)
+        self.create_service(
+            GetControllerInfo, "/xyt/controller_info", self._on_info, callback_group=group
+        )
+        self.get_logger().info(
+            f"simulated stage up: gamma={p['true_gamma']:.5f} rad, "
+            f"L={p['true_length'] * 1e6:.2f} um, "
+            f"tau={p['true_tau']:.4f} rad; time_scale={p['time_scale']:g}"
+            + (" (publishing /clock)" if p["publish_clock"] else "")
+        )
+
+    # -- parameters -------------------------------------------------------------
+    @staticmethod
+    def _validate(p: dict[str, object]) -> None:
+        def need(cond: bool, name: str, what: str) -> None:
+            if not cond:
+                raise ValueError(f"parameter '{name}' {what} (got {p[name]!r})")
+
+        for name, (default, _) in PARAMETERS.items():
+            if isinstance(default, float):
+                need(
+                    isinstance(p[name], (int, float)) and math.isfinite(p[name]),
+                    name,
+                    "must be a finite number",
+                )
+        for name in (
+            "time_scale",
+            "clock_rate",
+            "publish_rate",
+            "velocity",
+            "angular_velocity",
+            "reference_time",
+        ):
+            need(p[name] > 0, name, "must be > 0")
+        for name in (
+            "settle_time",
+            "repeatability",
+            "angular_repeatability",
+            "resolution",
+            "angular_resolution",
+            "backlash",
+            "default_timeout",
+        ):
+            need(p[name] >= 0, name, "must be >= 0")
+        for axis in AXES:
+            need(p[f"{axis}_min"] < p[f"{axis}_max"], f"{axis}_min", f"must be below {axis}_max")
+            need(
+                p[f"{axis}_min"] <= p[f"initial_{axis}"] <= p[f"{axis}_max"],
+                f"initial_{axis}",
+                "must be within the soft limits",
+            )
+        need(p["true_length"] >= 0, "true_length", "must be >= 0")
+        need(
+            p["fault_stuck_axis"] in ("", *AXES),
+            "fault_stuck_axis",
+            "must be '', 'x', 'y' or 'theta'",
+        )
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for param in params:
+            if param.name not in RUNTIME:
+                return SetParametersResult(
+                    successful=False, reason=f"parameter '{param.name}' is read-only"
+                )
+            if param.name == "fault_stuck_axis" and param.value not in ("", *AXES):
+                return SetParametersResult(
+                    successful=False, reason="fault_stuck_axis must be '', 'x', 'y' or 'theta'"
+                )
+        with self._lock:
+            for param in params:
+                self.p[param.name] = param.value
+                if param.name == "fault_stuck_axis":
+                    for axis in AXES:
+                        self.stage.set_stuck(axis, axis == param.value)
+                elif param.name in ("drift_x", "drift_y"):
+                    n = self.stage.noise
+                    self.stage.noise = StageNoise(
+                        n.repeatability_m,
+                        n.repeatability_rad,
+                        n.resolution_m,
+                        n.resolution_rad,
+                        n.backlash_m,
+                        self.p["drift_x"],
+                        self.p["drift_y"],
+                    )
+        return SetParametersResult(successful=True)
+
+    # -- time -------------------------------------------------------------------
+    def now_s(self) -> float:
+        """Simulated time [s]: our own clock when publishing /clock, else the node's clock."""
+        if self.clock_pub is not None:
+            return self._sim0 + (time.monotonic() - self._wall0) * self.p["time_scale"]
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def sim_sleep(self, seconds: float) -> None:
+        """Sleep for `seconds` of simulated time (woken early by /xyt/stop)."""
+        scale = self.p["time_scale"] if self.clock_pub is not None else 1.0
+        self._stop_event.wait(max(0.0, seconds) / scale)
+
+    @staticmethod
+    def _stamp(t: float) -> TimeMsg:
+        sec = math.floor(t)
+        return TimeMsg(sec=int(sec), nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
+
+    # -- periodic ---------------------------------------------------------------
+    def _tick(self) -> None:
+        t = self.now_s()
+        if self.clock_pub is not None:
+            self.clock_pub.publish(ClockMsg(clock=self._stamp(t)))
+        with self._lock:
+            tip = self.stage.tool_tip(t)
+            if t - self._last_js >= 1.0 / self.p["publish_rate"] - 1e-9:
+                self._last_js = t
+                msg = JointState()
+                msg.header.stamp = self._stamp(t)
+                msg.name = list(JOINT_NAMES)
+                msg.position = [float(v) for v in self.stage.joint_readings(t)]
+                msg.velocity = [float(v) for v in self.stage.joint_velocities(t)]
+                self.joint_pub.publish(msg)
+                self._js_count += 1
+        truth = PointStamped()
+        truth.header.stamp = self._stamp(t)
+        truth.header.frame_id = "xyt_robot"
+        truth.point.x, truth.point.y = float(tip[0]), float(tip[1])
+        self.truth_pub.publish(truth)
+        if t - self._last_diag >= 1.0:
+            self._last_diag = t
+            self._publish_diagnostics(t)
+
+    def _publish_diagnostics(self, t: float) -> None:
+        t0, n0 = self._rate_window
+        if t > t0:
+            self._js_rate = (self._js_count - n0) / (t - t0)
+        self._rate_window = (t, self._js_count)
+        arr = DiagnosticArray()
+        arr.header.stamp = self._stamp(t)
+        for axis, joint in zip(AXES, JOINT_NAMES, strict=True):
+            status = DiagnosticStatus(
+                level=DiagnosticStatus.OK,
+                name=f"sim_stage: {joint}",
+                hardware_id=f"simulated-{axis}",
+                message="simulated, connected",
+            )
+            status.values = [
+                KeyValue(key="connected", value="true"),
+                KeyValue(key="referenced", value=str(self.referenced[AXES.index(axis)]).lower()),
+                KeyValue(key="last_error", value=""),
+            ]
+            arr.status.append(status)
+        rate = DiagnosticStatus(
+            level=DiagnosticStatus.OK,
+            name="sim_stage: joint_states",
+            hardware_id="sim_stage",
+            message=f"{self._js_rate:.1f} Hz",
+        )
+        rate.values = [
+            KeyValue(key="publish_rate_hz", value=f"{self._js_rate:.2f}"),
+            KeyValue(key="target_rate_hz", value=f"{self.p['publish_rate']:.2f}"),
+        ]
+        arr.status.append(rate)
+        self.diag_pub.publish(arr)
+
+    # -- actions ----------------------------------------------------------------
+    def _refuse(self, handle: object, result: object, reason: str, code: int = 0) -> object:
+        self.get_logger().warning(f"move refused: {reason}")
+        result.message = f"refused: {reason}"
+        if hasattr(result, "error_code"):
+            result.error_code = code
+        handle.abort()
+        return result
+
+    def _fill_joints(self, obj: object) -> None:
+        x, y, th = self.stage.joint_readings(self.now_s())
+        obj.x, obj.y, obj.theta = float(x), float(y), float(th)
+
+    def _execute_move(self, handle: object) -> MoveJoints.Result:
+        goal = handle.request
+        result = MoveJoints.Result()
+        target = (goal.x, goal.y, goal.theta)
+        with self._lock:
+            self._fill_joints(result)
+            if not all(math.isfinite(v) for v in (*target, goal.timeout)):
+                return self._refuse(
+                    handle, result, f"non-finite goal {target}, timeout {goal.timeout}"
+                )
+            if goal.timeout < 0:
+                return self._refuse(handle, result, f"negative timeout {goal.timeout} s")
+            if not all(self.referenced):
+                names = [j for j, r in zip(JOINT_NAMES, self.referenced, strict=True) if not r]
+                return self._refuse(handle, result, f"axes not referenced: {', '.join(names)}", 5)
+            if self._goal_active:
+                return self._refuse(handle, result, "another move is running")
+            try:
+                self.stage.limits.check(*target)
+            except UnreachableError as exc:
+                return self._refuse(handle, result, str(exc), 7)
+            t = self.now_s()
+            start = self.stage.joint_readings(t)
+            self._stop_event.clear()
+            if self.p["fault_abort_next_move"]:
+                self.p["fault_abort_next_move"] = False
+                self.set_parameters([Parameter("fault_abort_next_move", value=False)])
+                handle.abort()
+                result.error_code = 1024
+                result.message = "simulated controller error 1024: motion error (fault injection)"
+                return result
+            settled_at = self.stage.move_to(target, t)
+            self._goal_active = True
+        distance = max(abs(a - b) for a, b in zip(target, start, strict=True)) or 1.0
+        timeout = goal.timeout or self.p["default_timeout"] or (settled_at - t) * 2.0 + 2.0
+        deadline = t + timeout
+        feedback = MoveJoints.Feedback()
+        try:
+            while True:
+                now = self.now_s()
+                with self._lock:
+                    if handle.is_cancel_requested:
+                        self.stage.stop(now)
+                        self._fill_joints(result)
+                        result.message = "canceled: stages stopped"
+                        handle.canceled()
+                        return result
+                    if self._stop_event.is_set():
+                        self._fill_joints(result)
+                        result.error_code = 10
+                        result.message = "stopped by /xyt/stop"
+                        handle.abort()
+                        return result
+                    if self.stage.on_target(now):
+                        self._fill_joints(result)
+                        result.message = "on target"
+                        handle.succeed()
+                        return result
+                    if now > deadline:
+                        self.stage.stop(now)
+                        self._fill_joints(result)
+                        result.message = (
+                            f"timeout: not on target after {timeout:.2f} s (stages stopped)"
+                        )
+                        handle.abort()
+                        return result
+                    self._fill_joints(feedback)
+                    here = (feedback.x, feedback.y, feedback.theta)
+                    feedback.remaining = (
+                        max(abs(a - b) for a, b in zip(target, here, strict=True)) / distance
+                    )
+                handle.publish_feedback(feedback)
+                self.sim_sleep(0.02)
+        finally:
+            with self._lock:
+                self._goal_active = False
+
+    def _execute_reference(self, handle: object) -> Reference.Result:
+        goal = handle.request
+        result = Reference.Result()
+        which = [goal.x, goal.y, goal.theta]
+        with self._lock:
+            if self._goal_active:
+                result.referenced = list(self.referenced)
+                return self._refuse(handle, result, "a move is running")
+            self._goal_active = True
+        try:
+            for i, axis in enumerate(AXES):
+                if not which[i]:
+                    continue
+                handle.publish_feedback(Reference.Feedback(stage=f"referencing {JOINT_NAMES[i]}"))
+                end = self.now_s() + self.p["reference_time"]
+                while self.now_s() < end:
+                    if handle.is_cancel_requested:
+                        result.referenced = list(self.referenced)
+                        result.message = "canceled"
+                        handle.canceled()
+                        return result
+                    self.sim_sleep(0.05)
+                with self._lock:
+                    self.referenced[i] = True
+                self.get_logger().info(f"{axis} referenced")
+            result.referenced = list(self.referenced)
+            result.message = "referenced"
+            handle.succeed()
+            return result
+        finally:
+            with self._lock:
+                self._goal_active = False
+
+    # -- services ---------------------------------------------------------------
+    def _on_stop(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        with self._lock:
+            self.stage.stop(self.now_s())
+            self._stop_event.set()
+        resp.success, resp.message = True, "all axes stopped"
+        return resp
+
+    def _on_info(
+        self, _req: object, resp: GetControllerInfo.Response
+    ) -> GetControllerInfo.Response:
+        lim = self.stage.limits
+        resp.axes = list(JOINT_NAMES)
+        resp.identities = [f"simulated {a} axis (xyt_driver sim_stage)" for a in AXES]
+        resp.ports = ["sim"] * 3
+        resp.connected = [True] * 3
+        resp.referenced = list(self.referenced)
+        resp.lower_limits = [lim.x_min, lim.y_min, lim.theta_min]
+        resp.upper_limits = [lim.x_max, lim.y_max, lim.theta_max]
+        return resp
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the simulated stage (parameters: see PARAMETERS or config/sim.yaml)."""
+    argv = sys.argv if argv is None else argv
+    parser = argparse.ArgumentParser(
+        prog="sim_stage",
+        description="Simulated XYTheta micropositioner with the driver's ROS interface. "
+        "Parameters (--ros-args -p name:=value): "
+        + ", ".join(f"{k} [{v[0]!r}]" for k, v in PARAMETERS.items()),
+    )
+    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    try:
+        node = SimStage()
+    except Exception as exc:  # noqa: BLE001 - bad parameters end start-up with their reason
+        print(f"sim_stage: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
