@@ -27,7 +27,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -124,11 +123,7 @@ class SimStage(Node):
         self.truth_pub = self.create_publisher(PointStamped, "/xyt/sim/ground_truth/tool_tip", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.clock_pub = (
-            self.create_publisher(
-                ClockMsg, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-            )
-            if p["publish_clock"]
-            else None
+            self.create_publisher(ClockMsg, "/clock", 10) if p["publish_clock"] else None
         )
         self._last_js = -math.inf
         self._last_diag = -math.inf

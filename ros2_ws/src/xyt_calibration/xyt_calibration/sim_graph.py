@@ -1,0 +1,214 @@
+"""Bring up the simulated graph as separate processes (what a launch file does on a ROS install).
+
+`SimGraph` starts sim_stage (publishing a simulated /clock at `time_scale` ×
+real time), sim_camera, vision_node and, optionally, calibration_node, each
+resolved the way `ros2 run` resolves executables and each with
+`use_sim_time:=true`. Used by `self_calib --sim`, the demo, benchmarks and tests.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+#: (node, package, executable) in start order
+GRAPH_NODES: tuple[tuple[str, str, str], ...] = (
+    ("sim_stage", "xyt_driver", "sim_stage"),
+    ("sim_camera", "xyt_vision", "sim_camera"),
+    ("vision_node", "xyt_vision", "vision_node"),
+    ("calibration_node", "xyt_calibration", "calibration_node"),
+)
+
+
+class GraphError(RuntimeError):
+    """The simulated graph could not be started or did not come up."""
+
+
+def executable_path(package: str, executable: str) -> Path:
+    """Resolve `<ament prefix of package>/lib/<package>/<executable>` as ros2run does."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        prefix = Path(get_package_prefix(package))
+    except PackageNotFoundError as exc:
+        raise GraphError(f"package '{package}' is not installed (source the workspace)") from exc
+    path = prefix / "lib" / package / executable
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise GraphError(f"no executable '{executable}' in package '{package}' ({path})")
+    return path
+
+
+def _param_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_param_value(v) for v in value) + "]"
+    if isinstance(value, str):
+        return value if value else "''"
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+class SimGraph:
+    """The simulated micropositioner, camera, vision (and calibration) nodes as processes."""
+
+    def __init__(
+        self,
+        *,
+        time_scale: float = 10.0,
+        nodes: Iterable[str] = ("sim_stage", "sim_camera", "vision_node", "calibration_node"),
+        params: Mapping[str, Mapping[str, Any]] | None = None,
+        log_dir: Path | None = None,
+        env: Mapping[str, str] | None = None,
+    ) -> None:
+        known = {name for name, _, _ in GRAPH_NODES}
+        self.nodes = [name for name, _, _ in GRAPH_NODES if name in set(nodes)]
+        unknown = set(nodes) - known
+        if unknown:
+            raise GraphError(f"unknown graph nodes {sorted(unknown)}; known: {sorted(known)}")
+        if not time_scale > 0:
+            raise GraphError(f"time_scale must be > 0, got {time_scale}")
+        self.time_scale = time_scale
+        self.params = {k: dict(v) for k, v in (params or {}).items()}
+        self.log_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="xyt-sim-graph-"))
+        self.env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+        self.env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        self._logs: list[Any] = []
+
+    def command(self, name: str) -> list[str]:
+        """The command line that starts graph node `name`."""
+        package, executable = next((p, e) for n, p, e in GRAPH_NODES if n == name)
+        params: dict[str, Any] = {"use_sim_time": True}
+        if name == "sim_stage":
+            params.update(publish_clock=True, time_scale=self.time_scale)
+        params.update(self.params.get(name, {}))
+        cmd = [sys.executable, str(executable_path(package, executable)), "--ros-args"]
+        for key, value in params.items():
+            cmd += ["-p", f"{key}:={_param_value(value)}"]
+        return cmd
+
+    def start(self) -> SimGraph:
+        """Start every node (logs in `log_dir/<node>.log`)."""
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            for name in self.nodes:
+                log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
+                self._logs.append(log)
+                self.processes[name] = subprocess.Popen(
+                    self.command(name),
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    env=self.env,
+                    start_new_session=True,
+                )
+        except Exception:
+            self.stop()
+            raise
+        return self
+
+    def check_alive(self) -> None:
+        """Raise GraphError naming any node that has exited, with the end of its log."""
+        for name, proc in self.processes.items():
+            if proc.poll() is not None:
+                tail = self.log_tail(name)
+                raise GraphError(f"{name} exited with code {proc.returncode}: {tail}")
+
+    def log_tail(self, name: str, lines: int = 5) -> str:
+        """The last lines a node printed."""
+        path = self.log_dir / f"{name}.log"
+        try:
+            text = path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return " | ".join(text[-lines:])
+
+    def wait_ready(self, timeout: float = 60.0) -> None:
+        """Wait until joint states, centroids and (if started) the calibration node are up."""
+        import rclpy
+        from rclpy.action import ActionClient
+        from rclpy.context import Context
+        from rclpy.node import Node
+        from sensor_msgs.msg import JointState
+
+        context = Context()
+        rclpy.init(context=context)
+        node = Node("sim_graph_probe", context=context)
+        seen: dict[str, threading.Event] = {"joint states": threading.Event()}
+        node.create_subscription(
+            JointState, "/xyt/joint_states", lambda _m: seen["joint states"].set(), 1
+        )
+        if "vision_node" in self.nodes:
+            from xyt_interfaces.msg import Centroid
+
+            seen["centroids"] = threading.Event()
+            node.create_subscription(
+                Centroid, "/xyt/centroid", lambda _m: seen["centroids"].set(), 1
+            )
+        client = None
+        if "calibration_node" in self.nodes:
+            from xyt_interfaces.action import SelfCalibrate
+
+            client = ActionClient(node, SelfCalibrate, "/xyt_calibration/self_calibrate")
+        deadline = time.monotonic() + timeout
+        try:
+            while True:
+                self.check_alive()
+                rclpy.spin_once(node, timeout_sec=0.1)
+                missing = [what for what, event in seen.items() if not event.is_set()]
+                if client is not None and not client.server_is_ready():
+                    missing.append("calibration node")
+                if not missing:
+                    return
+                if time.monotonic() > deadline:
+                    raise GraphError(
+                        f"simulated graph not ready after {timeout:.0f} s: no {', '.join(missing)} "
+                        f"(logs in {self.log_dir})"
+                    )
+        finally:
+            if client is not None:
+                client.destroy()
+            node.destroy_node()
+            rclpy.shutdown(context=context)
+
+    def stop(self, timeout: float = 10.0) -> dict[str, int]:
+        """Stop every node (SIGINT, then SIGTERM, then SIGKILL); return their exit codes."""
+        codes: dict[str, int] = {}
+        for name in reversed(list(self.processes)):
+            proc = self.processes[name]
+            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+                if proc.poll() is not None:
+                    break
+                try:
+                    os.killpg(proc.pid, sig)
+                except ProcessLookupError:
+                    break
+                try:
+                    proc.wait(timeout=timeout)
+                except subprocess.TimeoutExpired:
+                    continue
+            codes[name] = proc.wait()
+        self.processes.clear()
+        for log in self._logs:
+            log.close()
+        self._logs.clear()
+        return codes
+
+    def __enter__(self) -> SimGraph:
+        return self.start()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()

@@ -1,0 +1,166 @@
+"""sim_stage as its own process on a fast simulated clock, commanded over DDS."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
+
+from action_msgs.msg import GoalStatus  # noqa: E402
+from geometry_msgs.msg import PointStamped  # noqa: E402
+from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
+from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from xyt_calibration.kinematics import KinematicParameters, tool_tip_position  # noqa: E402
+from xyt_interfaces.action import MoveJoints  # noqa: E402
+from xyt_testing.ros import NodeProcess, RosHarness, wait_for  # noqa: E402
+
+TRUE = KinematicParameters(gamma=-0.01, length=90e-6, tau=4.0)
+SCALE = 10.0
+
+
+@pytest.fixture(scope="module")
+def sim():
+    proc = NodeProcess(
+        "xyt_driver",
+        "sim_stage",
+        params={
+            "publish_clock": True,
+            "time_scale": SCALE,
+            "use_sim_time": True,
+            "true_gamma": TRUE.gamma,
+            "true_length": TRUE.length,
+            "true_tau": TRUE.tau,
+            "repeatability": 0.0,
+            "angular_repeatability": 0.0,
+            "backlash": 0.0,
+        },
+    )
+    harness = RosHarness("sim_stage_test", use_sim_time=True)
+    try:
+        harness.wait_for_message(JointState, "/xyt/joint_states", timeout=60)
+        yield harness, proc
+    finally:
+        harness.close()
+        proc.stop()
+
+
+def move(h, x, y, theta, timeout=0.0):
+    client = h.action_client(MoveJoints, "/xyt/move_joints")
+    handle = h.send_goal(client, MoveJoints.Goal(x=x, y=y, theta=theta, timeout=timeout))
+    assert handle.accepted
+    return handle, client
+
+
+def test_simulated_clock_runs_time_scale_times_faster(sim):
+    h, _ = sim
+    first = h.wait_for_message(Clock, "/clock", timeout=30)
+    wall0 = time.monotonic()
+    last = wait_for(
+        lambda: None if time.monotonic() - wall0 < 1.0 else h.wait_for_message(Clock, "/clock")
+    )
+    sim_dt = (last.clock.sec + last.clock.nanosec * 1e-9) - (
+        first.clock.sec + first.clock.nanosec * 1e-9
+    )
+    wall_dt = time.monotonic() - wall0
+    assert sim_dt / wall_dt == pytest.approx(SCALE, rel=0.3)
+
+
+def test_move_lands_on_target_and_ground_truth_follows_the_model(sim):
+    h, _ = sim
+    handle, _ = move(h, 300e-6, -200e-6, math.radians(30))
+    res = h.result(handle, timeout=60)
+    assert res.status == GoalStatus.STATUS_SUCCEEDED, res.result.message
+    assert (res.result.x, res.result.y, res.result.theta) == pytest.approx(
+        (300e-6, -200e-6, math.radians(30)), abs=1e-8
+    )
+    js = h.wait_for_message(JointState, "/xyt/joint_states")
+    assert list(js.name) == ["stage_x_joint", "stage_y_joint", "stage_theta_joint"]
+    np.testing.assert_allclose(js.position, (300e-6, -200e-6, math.radians(30)), atol=1e-8)
+    truth = h.wait_for_message(PointStamped, "/xyt/sim/ground_truth/tool_tip")
+    expected = tool_tip_position(300e-6, -200e-6, math.radians(30), TRUE)
+    assert (truth.point.x, truth.point.y) == pytest.approx(tuple(expected), abs=1e-8)
+
+
+@pytest.mark.parametrize(
+    ("goal", "reason"),
+    [
+        ((1.0, 0.0, 0.0), "X joint"),
+        ((0.0, float("nan"), 0.0), "non-finite"),
+        ((0.0, 0.0, 7.0), "Theta joint"),
+    ],
+)
+def test_invalid_goals_are_refused_with_a_reason(sim, goal, reason):
+    h, _ = sim
+    handle, _ = move(h, *goal)
+    res = h.result(handle)
+    assert res.status == GoalStatus.STATUS_ABORTED
+    assert res.result.message.startswith("refused:") and reason in res.result.message
+
+
+def test_cancel_stops_the_stage_and_a_second_goal_is_refused(sim):
+    h, _ = sim
+    handle, client = move(h, 5e-3, 0.0, 0.0)  # 5 s of simulated motion
+    second = h.send_goal(client, MoveJoints.Goal(x=0.0, y=0.0, theta=0.0))
+    res2 = h.result(second)
+    assert res2.status == GoalStatus.STATUS_ABORTED and "another move" in res2.result.message
+    wait_for(
+        lambda: h.wait_for_message(JointState, "/xyt/joint_states").velocity[0] > 0, what="motion"
+    )
+    from xyt_testing.ros import wait_future
+
+    wait_future(handle.cancel_goal_async())
+    res = h.result(handle)
+    assert res.status == GoalStatus.STATUS_CANCELED
+    stopped_at = res.result.x
+    assert 0 < stopped_at < 5e-3
+    later = h.wait_for_message(JointState, "/xyt/joint_states", lambda m: m.velocity[0] == 0.0)
+    assert later.position[0] == pytest.approx(stopped_at, abs=1e-8)
+
+
+def test_stop_service_aborts_a_running_move(sim):
+    h, _ = sim
+    handle, _ = move(h, 0.0, 4e-3, 0.0)
+    wait_for(
+        lambda: abs(h.wait_for_message(JointState, "/xyt/joint_states").velocity[1]) > 0,
+        what="motion",
+    )
+    resp = h.call(Trigger, "/xyt/stop", Trigger.Request())
+    assert resp.success
+    res = h.result(handle)
+    assert res.status == GoalStatus.STATUS_ABORTED and "stop" in res.result.message
+
+
+def test_injected_controller_fault_aborts_with_its_code(sim):
+    h, _ = sim
+    req = SetParameters.Request(
+        parameters=[
+            ParameterMsg(
+                name="fault_abort_next_move",
+                value=ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=True),
+            )
+        ]
+    )
+    assert h.call(SetParameters, "/sim_stage/set_parameters", req).results[0].successful
+    handle, _ = move(h, 0.0, 0.0, 0.0)
+    res = h.result(handle)
+    assert res.status == GoalStatus.STATUS_ABORTED
+    assert res.result.error_code == 1024 and "fault injection" in res.result.message
+    handle, _ = move(h, 10e-6, 0.0, 0.0)  # the fault is one-shot
+    assert h.result(handle, timeout=60).status == GoalStatus.STATUS_SUCCEEDED
+
+
+def test_nonsensical_parameters_are_refused_at_start_with_the_parameter_named():
+    proc = NodeProcess("xyt_driver", "sim_stage", params={"velocity": -1.0})
+    try:
+        assert proc.wait(timeout=60) == 2
+        assert "velocity" in proc.output()
+    finally:
+        proc.stop()
