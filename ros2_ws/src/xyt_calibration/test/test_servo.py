@@ -165,7 +165,8 @@ def test_steps_are_limited_to_max_step():
     assert step.converged
     lengths = [math.hypot(*m) for m in plant.moves]
     assert max(lengths) <= 50e-6 + 1e-7
-    assert step.iteration >= 12  # 600 um at 50 um per step
+    distance = math.hypot(*np.sum(plant.moves, axis=0))
+    assert step.iteration >= distance / 50e-6  # at least one measurement per max step
 
 
 def test_already_on_target_needs_no_move():

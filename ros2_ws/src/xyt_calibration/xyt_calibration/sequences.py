@@ -292,13 +292,15 @@ def locate_robot_frame(
     pixels: Sequence[Sequence[float]] | np.ndarray,
     gamma: float,
     scale: float | None = None,
+    zeta: float | None = None,
 ) -> RobotFrameLocation:
     """zeta, u0, v0 of eq. 8 from the images of `probe.poses()` (px, one row per pose).
 
     The rotation centre at the probe joints is the mean of the 0 / pi images of each
     X position; the X move between the two centres gives the image direction of the
     robot x axis, so zeta = atan2(-dv, -du) (R's first column is (-cos, -sin)), and
-    its length gives lambda when `scale` is None. The robot frame origin is where
+    its length gives lambda when `scale` is None. A `zeta` measured along a longer X
+    path (the scale rectangle) may be given instead. The robot frame origin is where
     the rotation centre is at X = Y = 0: w0 = w_c - (1/lambda) R (X + Y sin(gamma),
     Y cos(gamma)).
     """
@@ -310,9 +312,8 @@ def locate_robot_frame(
     d = centre_b - centre_a
     if np.linalg.norm(d) < 1e-9:
         raise ValueError("the X move did not move the rotation centre in the image")
-    zeta = math.atan2(-d[1], -d[0])
-    if probe.dx < 0:
-        zeta = math.atan2(d[1], d[0])
+    if zeta is None:
+        zeta = math.atan2(-d[1], -d[0]) if probe.dx > 0 else math.atan2(d[1], d[0])
     lam = scale if scale is not None else abs(probe.dx) / float(np.linalg.norm(d))
     rotation = image_rotation(zeta)
     p_centre = np.array([probe.x + probe.y * math.sin(gamma), probe.y * math.cos(gamma)])

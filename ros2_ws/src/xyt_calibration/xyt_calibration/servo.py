@@ -62,7 +62,7 @@ class ServoConfig:
     """Tuning of the visual servo (SI units; pixels for image errors)."""
 
     tolerance_px: float = 0.3  # converged when |w - w*| <= tolerance
-    gain: float = 0.9  # step damping, fraction of the Newton step taken (0, 1]
+    gain: float = 1.0  # step damping, fraction of the Newton step taken (0, 1]
     max_step_m: float = 100e-6  # largest joint step per iteration (per axis vector norm)
     min_step_m: float = 20e-9  # steps shorter than this are not commanded (stage resolution)
     max_iterations: int = 25  # measurements per pose before giving up
