@@ -162,3 +162,22 @@ def test_invalid_record_is_refused():
         Calibration(method="self", parameter_names=("gamma",), std_dev=())
     with pytest.raises(ValueError, match="method"):
         Calibration(method="bogus")
+
+
+def test_from_identification_keeps_the_result(tmp_path):
+    from xyt_calibration.identification import identify_self_calibration
+    from xyt_calibration.synthetic import self_calibration_dataset
+
+    data = self_calibration_dataset(seed=4)
+    result = identify_self_calibration(data.x, data.y, data.theta, seed=1)
+    cal = Calibration.from_identification(result, scale=0.9379e-6, dataset_path="d.csv")
+    assert cal.method == "self" and cal.parameter_names == ("gamma", "length", "tau")
+    assert cal.length == pytest.approx(result.value("length"))
+    assert cal.sigma("tau") == pytest.approx(float(result.std_dev[2]))
+    assert cal.scale == 0.9379e-6 and math.isnan(cal.zeta)
+    assert cal.measurement_count == 72 and cal.extra["seed"] == 1
+    back = read_calibration(write_calibration(tmp_path / "c.yaml", cal))
+    np.testing.assert_allclose(back.covariance_matrix(), result.covariance)
+    # The truth lies within 3 sigma of the identified values.
+    for name, true in (("gamma", -0.0096), ("length", 86.9e-6), ("tau", 4.310)):
+        assert abs(getattr(back, name) - true) < 3 * back.sigma(name), name

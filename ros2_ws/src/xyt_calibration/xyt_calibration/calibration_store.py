@@ -130,6 +130,57 @@ class Calibration:
             return np.full((n, n), math.nan)
         return np.array(self.covariance, dtype=float).reshape(n, n)
 
+    @classmethod
+    def from_identification(
+        cls,
+        result: Any,
+        *,
+        scale: float = math.nan,
+        dataset_path: str = "",
+        extra: dict[str, Any] | None = None,
+    ) -> Calibration:
+        """The record of an `identification.IdentificationResult` (self or classical).
+
+        `scale` (lambda, m/px) is kept with a self-calibration, whose result has no
+        camera; a classical result carries its own.
+        """
+        values = dict(zip(result.names, (float(v) for v in result.values), strict=True))
+        camera = result.camera
+        fields: dict[str, float] = {
+            "gamma": values["gamma"],
+            "length": values["length"],
+            "tau": values["tau"],
+            "scale": float(camera.scale) if camera is not None else float(scale),
+        }
+        if camera is not None:
+            fields.update(zeta=float(camera.zeta), u0=float(camera.u0), v0=float(camera.v0))
+        meta = {
+            "seed": result.seed,
+            "cost": float(result.cost),
+            "cost_form": result.cost_form,
+            "identifiable": bool(result.identifiable),
+            "condition_number": float(result.condition_number),
+            "de_generations": int(result.de_generations),
+            "identification_s": float(result.seconds),
+        }
+        if result.fixed_point_m is not None:
+            meta["fixed_point_m"] = [float(v) for v in result.fixed_point_m]
+        meta.update(extra or {})
+        cov = np.asarray(result.covariance, dtype=float)
+        return cls(
+            method=result.method,
+            **fields,
+            parameter_names=tuple(result.names),
+            std_dev=tuple(float(v) for v in result.std_dev),
+            covariance=tuple(tuple(float(v) for v in row) for row in cov),
+            residual_rms_m=float(result.residual_rms_m),
+            residual_rms_px=float(result.residual_rms_px),
+            measurement_count=int(result.n_measurements),
+            identifiability=result.identifiability,
+            dataset_path=str(dataset_path),
+            extra=meta,
+        )
+
     def with_updates(self, **changes: Any) -> Calibration:
         """A copy with some fields changed."""
         return replace(self, **changes)
