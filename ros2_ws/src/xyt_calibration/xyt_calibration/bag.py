@@ -72,6 +72,7 @@ __all__ = [
     "normalize_msgtype",
     "offered_qos",
     "session_typestore",
+    "trim_cdr",
 ]
 
 INTERFACE_PACKAGE = "xyt_interfaces"
@@ -923,6 +924,32 @@ class BagReader:
             if type(exc).__module__ in ("sqlite3", "apsw"):
                 raise _storage_error(self.storage_files, exc) from None
             raise
+
+
+def trim_cdr(
+    typestore: Typestore, data: bytes | memoryview, msgtype: str
+) -> tuple[bytes | memoryview, int]:
+    """Check CDR bytes against a type; drop bytes after the message's end.
+
+    Returns the bytes (cut after the last field when more than the 3 bytes of
+    alignment padding follow it, which strict readers refuse) and how many were
+    cut. `BagDecodeError` if the bytes are not a message of that type.
+    """
+    name = normalize_msgtype(msgtype)
+    if len(data) < 4 or bytes(data[:2]) not in (b"\x00\x00", b"\x00\x01"):
+        raise BagDecodeError(f"{name}: not CDR (encapsulation header {bytes(data[:4])!r})")
+    msgdef = typestore.get_msgdef(name)
+    func = msgdef.deserialize_cdr_le if data[1] else msgdef.deserialize_cdr_be
+    try:
+        _, pos = func(memoryview(data)[4:], 0, msgdef.cls, typestore)
+    except Exception as exc:  # struct.error, IndexError, UnicodeDecodeError, ValueError
+        raise BagDecodeError(f"{name}: bytes are not a valid message ({exc})") from None
+    end = 4 + pos
+    if end > len(data):
+        raise BagDecodeError(f"{name}: message ends after its {len(data)} bytes")
+    if len(data) - end <= 3:
+        return data, 0
+    return data[:end], len(data) - end
 
 
 def stamp_to_ns(stamp: Any) -> int:
