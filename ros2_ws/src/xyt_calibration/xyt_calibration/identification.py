@@ -1,0 +1,734 @@
+"""Parameter identification by differential evolution, local polish and uncertainty (§II-D).
+
+``identify_self_calibration`` finds (γ, L, τ) from self-calibration poses (eq. 2);
+``identify_classical`` finds (γ, L, τ, ζ, u0, v0) from joints and measured centroids
+with λ given (eq. 3). Both run in three steps:
+
+1. **Global search: differential evolution** (``scipy.optimize.differential_evolution``,
+   seeded, bounded, the whole population evaluated in one vectorised call). Its
+   strategy ``'rand1bin'`` is the paper's DE: the mutant is
+   ``V_i = φ_r1 + F (φ_r2 − φ_r3)`` with r1, r2, r3 distinct and ≠ i (eq. 4); binomial
+   crossover takes each component from V_i with probability C_R (``recombination``)
+   and always at one random index (eq. 5); the trial replaces φ_i if its cost is not
+   worse (eq. 6; scipy accepts ties). With ``vectorized=True`` scipy updates the
+   population once per generation ("deferred"), as the paper describes. F is
+   dithered per generation in [0.5, 1) by default (``mutation``), a standard variant
+   that converges more reliably than a constant F.
+2. **Local polish.** ``cost="polished"`` (default): DE minimises the least-squares
+   form of the cost, then ``scipy.optimize.least_squares`` polishes it — the
+   maximum-likelihood estimate for Gaussian noise, which attains the Cramér–Rao
+   bound (see ``benchmarks/identification.py``). ``cost="paper"``: DE minimises the
+   paper's sum of norms (eq. 2 or 3) and a gradient search (L-BFGS-B) refines that
+   same cost. Nuisance parameters that enter linearly are eliminated in closed form
+   during DE: the self-calibration fixed point (mean of the computed points; eq. 2
+   itself has none) and, for the classical method, w0 = (u0, v0) (least-squares
+   offset; the paper cost is then refined over all six parameters).
+3. **Uncertainty.** From the Jacobian J of the least-squares residuals at the estimate
+   (nuisance parameters included): covariance = (JᵀJ)⁻¹ σ̂², with
+   σ̂² = Σr² / (2N − p), p counting the nuisance parameters. Standard deviations,
+   correlations, the condition number of the column-normalised J and its rank give
+   the identifiability verdict: parameters in a (numerical) null space, parameters
+   whose standard deviation exceeds ``MAX_STD`` and estimates pinned at a search
+   bound are named in a warning, and ``identifiable`` is False. (Θ constant, for
+   instance, leaves L and τ inseparable from the fixed point or from w0.)
+
+Default search bounds (module constants, SI):
+
+* γ ∈ [−0.1, 0.1] rad (±5.7°): the X-Y squareness error of stacked stages is a few
+  mrad at most (paper: −0.0096 and −0.006 rad); the bound is generous.
+* L ∈ [0, 500 µm]: L is a distance (L < 0 with τ + π is the same point, so the sign
+  is fixed); the paper finds 17–87 µm, and at 0.94 µm/px a tool tip circling the
+  rotation centre at more than ~300 µm would leave the 960 × 720 µm field of view.
+* τ ∈ [0, 2π), ζ ∈ [−π, π): angles, searched over the full circle and treated as
+  periodic (the polish is unbounded in them, the result wrapped into the interval),
+  so no bound can exclude the truth. Both costs are unimodal in ζ on the circle
+  (w0 eliminated, the image of the path is a rotated copy), so the full range costs
+  little and needs no assumption on how the camera is mounted.
+* u0, v0: unbounded by default; they are not searched by DE but computed as the
+  least-squares image offset for each candidate, which is exact and takes the
+  data range into account without an arbitrary window.
+
+Bounds given by the caller override these (a narrower angle interval is then a
+plain bound, not periodic).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import differential_evolution, least_squares, minimize
+
+from .costs import (
+    CLASSICAL_PARAMETER_NAMES,
+    SELF_PARAMETER_NAMES,
+    ClassicalCosts,
+    SelfCalibrationCosts,
+    classical_cost,
+    classical_cost_gradient,
+    classical_image_points,
+    classical_jacobian,
+    self_calibration_cost,
+    self_calibration_cost_gradient,
+    self_calibration_points,
+)
+from .dataset import DatasetError
+from .kinematics import CameraParameters, KinematicParameters, tool_tip_parameter_jacobian
+
+__all__ = [
+    "BoundsError",
+    "CLASSICAL_DEFAULT_BOUNDS",
+    "DatasetError",
+    "IdentificationCancelled",
+    "IdentificationResult",
+    "MAX_STD",
+    "MIN_MEASUREMENTS",
+    "SELF_DEFAULT_BOUNDS",
+    "identify_classical",
+    "identify_self_calibration",
+]
+
+TWO_PI = 2.0 * math.pi
+
+SELF_DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
+    "gamma": (-0.1, 0.1),
+    "length": (0.0, 500e-6),
+    "tau": (0.0, TWO_PI),
+}
+CLASSICAL_DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
+    **SELF_DEFAULT_BOUNDS,
+    "zeta": (-math.pi, math.pi),
+    "u0": (-math.inf, math.inf),
+    "v0": (-math.inf, math.inf),
+}
+#: Minimum number of measurements: unknowns (with nuisance parameters) < 2N, and at
+#: least one degree of freedom left to estimate the residual variance.
+MIN_MEASUREMENTS = {"self": 3, "classical": 4}
+#: Largest standard deviation for a parameter to count as identified ("length" is
+#: relative to L: L must exceed 5 standard deviations, or its direction τ is noise).
+MAX_STD = {
+    "gamma": 0.01,  # rad (0.57°)
+    "length": 0.2,  # fraction of L
+    "tau": 0.1,  # rad (5.7°)
+    "zeta": 0.01,  # rad
+    "u0": 10.0,  # px
+    "v0": 10.0,  # px
+}
+_PERIODIC = ("tau", "zeta")
+_RANK_TOL = 1e-9
+_UNITS = {"gamma": "rad", "length": "m", "tau": "rad", "zeta": "rad", "u0": "px", "v0": "px"}
+
+ProgressCallback = Callable[[int, float, np.ndarray], bool]
+
+
+class BoundsError(ValueError):
+    """Search bounds are malformed (unknown parameter, lower >= upper, not finite)."""
+
+
+class IdentificationCancelled(RuntimeError):  # noqa: N818 - the name says what happened
+    """The progress callback asked to stop; no result was produced."""
+
+
+@dataclass(frozen=True)
+class IdentificationResult:
+    """Identified parameters with uncertainty (SI units; u0, v0 in px).
+
+    names / values / std_dev / covariance / correlation follow the method's parameter
+    order (self: γ, L, τ; classical: γ, L, τ, ζ, u0, v0); covariance excludes nuisance
+    parameters (marginal). residual_rms_m: RMS distance between computed and measured
+    tool tip (self: computed points vs their fixed point, robot frame; classical:
+    px × λ); residual_rms_px: classical only (NaN for self). cost: the paper's cost
+    (eq. 2 in m, eq. 3 in px) at the estimate. std_dev is inf for parameters the
+    data cannot determine.
+    """
+
+    method: str
+    cost_form: str
+    parameters: KinematicParameters
+    camera: CameraParameters | None
+    names: tuple[str, ...]
+    values: np.ndarray
+    std_dev: np.ndarray
+    covariance: np.ndarray
+    correlation: np.ndarray
+    residual_rms_m: float
+    residual_rms_px: float
+    cost: float
+    n_measurements: int
+    identifiable: bool
+    identifiability: str
+    de_generations: int
+    seconds: float
+    condition_number: float
+    dof: int
+    fixed_point_m: tuple[float, float] | None
+    bounds: dict[str, tuple[float, float]]
+    seed: int | None
+
+    def value(self, name: str) -> float:
+        """Value of one parameter by name."""
+        return float(self.values[self.names.index(name)])
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict, SI units (m, rad; px for u0, v0); non-finite numbers → None."""
+
+        def num(x: float) -> float | None:
+            x = float(x)
+            return x if math.isfinite(x) else None
+
+        def matrix(m: np.ndarray) -> list[list[float | None]]:
+            return [[num(v) for v in row] for row in np.asarray(m)]
+
+        out: dict[str, Any] = {
+            "method": self.method,
+            "cost_form": self.cost_form,
+            "names": list(self.names),
+            "values": {n: num(v) for n, v in zip(self.names, self.values, strict=True)},
+            "std_dev": {n: num(s) for n, s in zip(self.names, self.std_dev, strict=True)},
+            "units": {n: _UNITS[n] for n in self.names},
+            "covariance": matrix(self.covariance),
+            "correlation": matrix(self.correlation),
+            "scale_m_per_px": num(self.camera.scale) if self.camera is not None else None,
+            "residual_rms_m": num(self.residual_rms_m),
+            "residual_rms_px": num(self.residual_rms_px),
+            "cost": num(self.cost),
+            "cost_unit": "m" if self.method == "self" else "px",
+            "n_measurements": self.n_measurements,
+            "identifiable": self.identifiable,
+            "identifiability": self.identifiability,
+            "condition_number": num(self.condition_number),
+            "dof": self.dof,
+            "de_generations": self.de_generations,
+            "seconds": self.seconds,
+            "seed": self.seed,
+            "bounds": {n: [num(lo), num(hi)] for n, (lo, hi) in self.bounds.items()},
+        }
+        if self.fixed_point_m is not None:
+            out["fixed_point_m"] = [num(v) for v in self.fixed_point_m]
+        return out
+
+
+# --- input checks ---------------------------------------------------------------
+
+
+def _arrays(method: str, **named: Any) -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {}
+    for name, value in named.items():
+        a = np.asarray(value, dtype=float)
+        if a.ndim != 1:
+            raise DatasetError(f"{name} must be a 1-D array of measurements, got shape {a.shape}")
+        out[name] = a
+    sizes = {name: a.size for name, a in out.items()}
+    if len(set(sizes.values())) > 1:
+        listing = ", ".join(f"{n}: {s}" for n, s in sizes.items())
+        raise DatasetError(f"measurement arrays differ in length ({listing})")
+    for name, a in out.items():
+        bad = ~np.isfinite(a)
+        if bad.any():
+            idx = np.flatnonzero(bad)
+            more = f" and {idx.size - 1} more" if idx.size > 1 else ""
+            raise DatasetError(
+                f"{name} is not finite at measurement {idx[0]} ({a[idx[0]]}){more}; "
+                "remove or re-measure those samples"
+            )
+    n = next(iter(sizes.values()))
+    need = MIN_MEASUREMENTS[method]
+    if n < need:
+        what = (
+            "5 unknowns (gamma, L, tau and the 2-D fixed point)"
+            if method == "self"
+            else "6 unknowns (gamma, L, tau, zeta, u0, v0)"
+        )
+        raise DatasetError(
+            f"{method} calibration needs at least {need} measurements ({what}, 2 equations "
+            f"each, and 1 degree of freedom for the noise), got {n}"
+            + ("; the paper uses 72 poses" if method == "self" else "; the paper uses 1081")
+        )
+    return out
+
+
+def _bounds(
+    names: tuple[str, ...],
+    defaults: Mapping[str, tuple[float, float]],
+    given: Mapping[str, tuple[float, float]] | None,
+) -> dict[str, tuple[float, float]]:
+    merged = {n: (float(lo), float(hi)) for n, (lo, hi) in defaults.items()}
+    for name, pair in (given or {}).items():
+        if name not in names:
+            raise BoundsError(f"unknown parameter {name!r} in bounds; expected one of {names}")
+        try:
+            lo, hi = (float(v) for v in pair)
+        except (TypeError, ValueError):
+            raise BoundsError(
+                f"bounds of {name} must be a (lower, upper) pair, got {pair!r}"
+            ) from None
+        merged[name] = (lo, hi)
+    for name, (lo, hi) in merged.items():
+        finite_needed = name not in ("u0", "v0")
+        if math.isnan(lo) or math.isnan(hi) or not lo < hi:
+            raise BoundsError(f"bounds of {name}: lower ({lo}) must be < upper ({hi})")
+        if finite_needed and not (math.isfinite(lo) and math.isfinite(hi)):
+            raise BoundsError(f"bounds of {name} must be finite for the DE search, got {lo, hi}")
+    if merged["length"][0] < 0.0:
+        raise BoundsError("bounds of length must be >= 0 (L < 0 is L > 0 with tau + pi)")
+    return merged
+
+
+def _is_periodic(name: str, bounds: Mapping[str, tuple[float, float]]) -> bool:
+    lo, hi = bounds[name]
+    return name in _PERIODIC and hi - lo >= TWO_PI - 1e-9
+
+
+def _wrap(value: float, lo: float) -> float:
+    return lo + (value - lo) % TWO_PI
+
+
+# --- DE driver --------------------------------------------------------------------
+
+
+@dataclass
+class _DeOutcome:
+    x: np.ndarray
+    fun: float
+    nit: int
+
+
+def _run_de(
+    objective: Callable[[np.ndarray], np.ndarray],
+    de_bounds: list[tuple[float, float]],
+    *,
+    seed: int | None,
+    callback: ProgressCallback | None,
+    expand: Callable[[np.ndarray], np.ndarray],
+    popsize: int,
+    maxiter: int,
+    tol: float,
+    mutation: float | tuple[float, float],
+    recombination: float,
+) -> _DeOutcome:
+    generation = 0
+    stopped = False
+
+    def on_generation(intermediate_result: Any) -> bool:
+        nonlocal generation, stopped
+        generation += 1
+        if callback is None:
+            return False
+        if callback(generation, float(intermediate_result.fun), expand(intermediate_result.x)):
+            stopped = True
+        return stopped
+
+    res = differential_evolution(
+        objective,
+        de_bounds,
+        strategy="rand1bin",
+        maxiter=maxiter,
+        popsize=popsize,
+        tol=tol,
+        atol=0.0,
+        mutation=mutation,
+        recombination=recombination,
+        rng=seed,
+        callback=on_generation,
+        polish=False,
+        init="latinhypercube",
+        updating="deferred",
+        vectorized=True,
+    )
+    if stopped:
+        raise IdentificationCancelled(
+            f"identification stopped by the callback at DE generation {generation}"
+        )
+    return _DeOutcome(np.asarray(res.x, dtype=float), float(res.fun), int(res.nit))
+
+
+def _scaled_minimize(
+    fun_grad: Callable[[np.ndarray], tuple[float, np.ndarray]],
+    x0: np.ndarray,
+    typical: np.ndarray,
+    bounds: list[tuple[float, float]],
+) -> np.ndarray:
+    """L-BFGS-B on z = (x − x0) / typical with the cost normalised by its start value."""
+    f0 = max(fun_grad(x0)[0], 1e-300)
+
+    def fz(z: np.ndarray) -> tuple[float, np.ndarray]:
+        f, g = fun_grad(x0 + z * typical)
+        return f / f0, g * typical / f0
+
+    zb = [
+        ((lo - x) / t if math.isfinite(lo) else None, (hi - x) / t if math.isfinite(hi) else None)
+        for (lo, hi), x, t in zip(bounds, x0, typical, strict=True)
+    ]
+    res = minimize(
+        fz,
+        np.zeros_like(x0),
+        jac=True,
+        method="L-BFGS-B",
+        bounds=zb,
+        options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 2000},
+    )
+    z = res.x if res.fun <= 1.0 else np.zeros_like(x0)
+    return x0 + z * typical
+
+
+# --- uncertainty and identifiability ------------------------------------------------
+
+
+@dataclass
+class _Uncertainty:
+    cov: np.ndarray
+    std: np.ndarray
+    corr: np.ndarray
+    cond: float
+    null_names: list[list[str]]
+    dof: int
+    sigma2: float
+
+
+def _uncertainty(
+    jac: np.ndarray, residuals: np.ndarray, all_names: tuple[str, ...], n_keep: int
+) -> _Uncertainty:
+    m, p = jac.shape
+    dof = m - p
+    sigma2 = float(residuals @ residuals) / dof
+    norms = np.linalg.norm(jac, axis=0)
+    norms[norms == 0.0] = 1.0
+    js = jac / norms
+    _, s, vt = np.linalg.svd(js, full_matrices=False)
+    cond = float(s[0] / s[-1]) if s[-1] > 0 else math.inf
+    small = s < _RANK_TOL * s[0]
+    null_names = []
+    for k in np.flatnonzero(small):
+        involved = [all_names[i] for i in np.flatnonzero(np.abs(vt[k]) > 0.05)]
+        null_names.append(involved)
+    keep = ~small
+    inv_s2 = np.zeros_like(s)
+    inv_s2[keep] = 1.0 / s[keep] ** 2
+    cov_scaled = (vt.T * inv_s2) @ vt
+    cov = cov_scaled / np.outer(norms, norms) * sigma2
+    undetermined = np.zeros(p, dtype=bool)
+    for k in np.flatnonzero(small):
+        undetermined |= np.abs(vt[k]) > 1e-6
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    std[undetermined] = math.inf
+    cov[undetermined, :] = math.nan
+    cov[:, undetermined] = math.nan
+    cov = cov[:n_keep, :n_keep]
+    std = std[:n_keep]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(std, std)
+    np.fill_diagonal(corr, np.where(np.isfinite(std), 1.0, math.nan))
+    return _Uncertainty(cov, std, corr, cond, null_names, dof, sigma2)
+
+
+def _describe(name: str, value: float) -> str:
+    if name in ("gamma", "tau", "zeta"):
+        return f"{math.degrees(value):.4g} deg"
+    if name == "length":
+        return f"{value * 1e6:.4g} um"
+    return f"{value:.4g} px"
+
+
+def _verdict(
+    names: tuple[str, ...],
+    values: np.ndarray,
+    unc: _Uncertainty,
+    bounds: Mapping[str, tuple[float, float]],
+    theta: np.ndarray,
+    nuisance_label: str,
+) -> tuple[bool, str]:
+    issues: list[str] = []
+    if unc.null_names:
+        involved = [
+            nuisance_label if g.startswith("_") else g for grp in unc.null_names for g in grp
+        ]
+        involved = list(dict.fromkeys(involved))
+        issues.append(
+            "not identifiable: the data cannot separate "
+            + (
+                ", ".join(involved[:-1]) + " and " + involved[-1]
+                if len(involved) > 1
+                else involved[0]
+            )
+        )
+    poorly = []
+    for name, value, std in zip(names, values, unc.std, strict=True):
+        if not math.isfinite(std):
+            continue
+        limit = MAX_STD[name] * abs(value) if name == "length" else MAX_STD[name]
+        if std > limit:
+            poorly.append(f"{name} ({_describe(name, value)} +/- {_describe(name, std)})")
+    if poorly:
+        issues.append("poorly determined: " + ", ".join(poorly))
+    for name, value in zip(names, values, strict=True):
+        lo, hi = bounds[name]
+        if _is_periodic(name, bounds):
+            continue
+        width = hi - lo if math.isfinite(hi - lo) else max(abs(lo), abs(hi), 1.0)
+        for side, limit in (("lower", lo), ("upper", hi)):
+            if math.isfinite(limit) and abs(value - limit) <= 1e-6 * width:
+                issues.append(
+                    f"{name} is at its {side} search bound ({_describe(name, limit)}): the "
+                    "true value may lie outside the bounds; widen them"
+                )
+    if issues:
+        span = float(np.ptp(theta))
+        if span < math.radians(30.0):
+            issues.append(
+                f"Theta spans only {math.degrees(span):.3g} deg: vary it (the paper's "
+                "self-calibration uses 72 poses 5 deg apart)"
+            )
+        return False, "; ".join(issues)
+    return True, "ok"
+
+
+def _de_options(popsize: int, maxiter: int, tol: float) -> None:
+    if popsize < 1 or maxiter < 1 or not tol > 0:
+        raise ValueError(f"need popsize >= 1, maxiter >= 1, tol > 0; got {popsize, maxiter, tol}")
+
+
+# --- self-calibration ------------------------------------------------------------------
+
+
+def identify_self_calibration(
+    x: np.ndarray,
+    y: np.ndarray,
+    theta: np.ndarray,
+    *,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+    seed: int | None = 0,
+    cost: str = "polished",
+    callback: ProgressCallback | None = None,
+    popsize: int = 10,
+    maxiter: int = 300,
+    tol: float = 1e-3,
+    mutation: float | tuple[float, float] = (0.5, 1.0),
+    recombination: float = 0.9,
+) -> IdentificationResult:
+    """Identify (γ, L, τ) from self-calibration poses (eq. 2, §II-B): joints x, y [m], Θ [rad].
+
+    cost: "polished" (least squares, DE then least_squares) or "paper" (eq. 2 sum of
+    norms, DE then L-BFGS-B). callback(generation, best_cost, best_params) is called
+    after each DE generation; returning True raises IdentificationCancelled.
+    Raises DatasetError for unusable input, BoundsError for malformed bounds.
+    """
+    start = time.perf_counter()
+    if cost not in ("polished", "paper"):
+        raise ValueError(f"cost must be 'polished' or 'paper', got {cost!r}")
+    _de_options(popsize, maxiter, tol)
+    a = _arrays("self", x=x, y=y, theta=theta)
+    x, y, theta = a["x"], a["y"], a["theta"]
+    names = SELF_PARAMETER_NAMES
+    bnds = _bounds(names, SELF_DEFAULT_BOUNDS, bounds)
+    n = x.size
+
+    costs = SelfCalibrationCosts(x, y, theta)
+    objective = costs.lsq_cost if cost == "polished" else costs.paper_cost
+
+    de = _run_de(
+        objective,
+        [bnds[k] for k in names],
+        seed=seed,
+        callback=callback,
+        expand=lambda v: np.asarray(v, dtype=float).copy(),
+        popsize=popsize,
+        maxiter=maxiter,
+        tol=tol,
+        mutation=mutation,
+        recombination=recombination,
+    )
+    periodic = [_is_periodic(k, bnds) for k in names]
+    local_bounds = [
+        (-math.inf, math.inf) if per else bnds[k] for k, per in zip(names, periodic, strict=True)
+    ]
+
+    def residuals5(theta5: np.ndarray) -> np.ndarray:
+        pts = self_calibration_points(theta5[:3], x, y, theta)
+        return (pts - theta5[3:]).ravel()
+
+    def jacobian5(theta5: np.ndarray) -> np.ndarray:
+        jp = tool_tip_parameter_jacobian(x, y, theta, KinematicParameters(*theta5[:3]))
+        jac = np.zeros((n, 2, 5))
+        jac[:, :, :3] = jp
+        jac[:, 0, 3] = -1.0
+        jac[:, 1, 4] = -1.0
+        return jac.reshape(2 * n, 5)
+
+    if cost == "polished":
+        x0 = np.concatenate([de.x, self_calibration_points(de.x, x, y, theta).mean(axis=0)])
+        lo = np.array([b[0] for b in local_bounds] + [-math.inf] * 2)
+        hi = np.array([b[1] for b in local_bounds] + [math.inf] * 2)
+        x0 = np.clip(x0, lo, hi)
+        # gtol=None: scipy's gradient test is absolute and would stop at once on
+        # residuals of micrometres; stop on relative changes of cost and step instead.
+        sol = least_squares(
+            residuals5, x0, jac=jacobian5, bounds=(lo, hi), x_scale="jac",
+            ftol=1e-12, xtol=1e-12, gtol=None, method="trf",
+        )  # fmt: skip
+        est = sol.x[:3].copy()
+    else:
+        typical = np.array([1e-3, 1e-6, 1e-2])
+        est = _scaled_minimize(
+            lambda v: self_calibration_cost_gradient(v, x, y, theta), de.x, typical, local_bounds
+        )
+    for k, per in enumerate(periodic):
+        if per:
+            est[k] = _wrap(est[k], bnds[names[k]][0])
+    centre = self_calibration_points(est, x, y, theta).mean(axis=0)
+    full = np.concatenate([est, centre])
+    r = residuals5(full)
+    unc = _uncertainty(jacobian5(full), r, names + ("_cx", "_cy"), 3)
+    ok, verdict = _verdict(names, est, unc, bnds, theta, "the fixed point")
+    rms = math.sqrt(float(r @ r) / n)
+    return IdentificationResult(
+        method="self",
+        cost_form=cost,
+        parameters=KinematicParameters(float(est[0]), float(est[1]), float(est[2])),
+        camera=None,
+        names=names,
+        values=est,
+        std_dev=unc.std,
+        covariance=unc.cov,
+        correlation=unc.corr,
+        residual_rms_m=rms,
+        residual_rms_px=math.nan,
+        cost=float(self_calibration_cost(est, x, y, theta)),
+        n_measurements=n,
+        identifiable=ok,
+        identifiability=verdict,
+        de_generations=de.nit,
+        seconds=time.perf_counter() - start,
+        condition_number=unc.cond,
+        dof=unc.dof,
+        fixed_point_m=(float(centre[0]), float(centre[1])),
+        bounds=bnds,
+        seed=seed,
+    )
+
+
+# --- classical calibration --------------------------------------------------------------
+
+
+def identify_classical(
+    x: np.ndarray,
+    y: np.ndarray,
+    theta: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    scale: float,
+    *,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+    seed: int | None = 0,
+    cost: str = "polished",
+    callback: ProgressCallback | None = None,
+    popsize: int = 8,
+    maxiter: int = 300,
+    tol: float = 1e-3,
+    mutation: float | tuple[float, float] = (0.5, 1.0),
+    recombination: float = 0.9,
+) -> IdentificationResult:
+    """Identify (γ, L, τ, ζ, u0, v0) from joints [m, rad] and centroids u, v [px], λ given (eq. 3).
+
+    scale: λ [m/px]. cost, callback and the DE options as identify_self_calibration;
+    DE searches (γ, L, τ, ζ) with w0 = (u0, v0) set to its least-squares value.
+    """
+    start = time.perf_counter()
+    if cost not in ("polished", "paper"):
+        raise ValueError(f"cost must be 'polished' or 'paper', got {cost!r}")
+    _de_options(popsize, maxiter, tol)
+    try:
+        scale = float(scale)
+    except (TypeError, ValueError):
+        raise DatasetError(f"scale (lambda) must be a number in m/px, got {scale!r}") from None
+    if not (math.isfinite(scale) and scale > 0.0):
+        raise DatasetError(f"scale (lambda) must be finite and > 0 m/px, got {scale}")
+    a = _arrays("classical", x=x, y=y, theta=theta, u=u, v=v)
+    x, y, theta, u, v = (a[k] for k in ("x", "y", "theta", "u", "v"))
+    names = CLASSICAL_PARAMETER_NAMES
+    bnds = _bounds(names, CLASSICAL_DEFAULT_BOUNDS, bounds)
+    n = x.size
+    measured = np.stack([u, v], axis=-1)
+    costs = ClassicalCosts(
+        x, y, theta, u, v, scale,
+        w0_lower=(bnds["u0"][0], bnds["v0"][0]),
+        w0_upper=(bnds["u0"][1], bnds["v0"][1]),
+    )  # fmt: skip
+    objective = costs.lsq_cost if cost == "polished" else costs.paper_cost
+    expand = costs.full
+
+    de = _run_de(
+        objective,
+        [bnds[k] for k in names[:4]],
+        seed=seed,
+        callback=callback,
+        expand=expand,
+        popsize=popsize,
+        maxiter=maxiter,
+        tol=tol,
+        mutation=mutation,
+        recombination=recombination,
+    )
+    periodic = [_is_periodic(k, bnds) for k in names]
+    local_bounds = [
+        (-math.inf, math.inf) if per else bnds[k] for k, per in zip(names, periodic, strict=True)
+    ]
+    x0 = expand(de.x)
+
+    def residuals6(p: np.ndarray) -> np.ndarray:
+        return (classical_image_points(p, x, y, theta, scale) - measured).ravel()
+
+    def jacobian6(p: np.ndarray) -> np.ndarray:
+        return classical_jacobian(p, x, y, theta, scale).reshape(2 * n, 6)
+
+    if cost == "polished":
+        lo = np.array([b[0] for b in local_bounds])
+        hi = np.array([b[1] for b in local_bounds])
+        # gtol=None: see identify_self_calibration.
+        sol = least_squares(
+            residuals6, np.clip(x0, lo, hi), jac=jacobian6, bounds=(lo, hi), x_scale="jac",
+            ftol=1e-12, xtol=1e-12, gtol=None, method="trf",
+        )  # fmt: skip
+        est = sol.x.copy()
+    else:
+        typical = np.array([1e-3, 1e-6, 1e-2, 1e-3, 1.0, 1.0])
+        est = _scaled_minimize(
+            lambda p: classical_cost_gradient(p, x, y, theta, u, v, scale),
+            x0,
+            typical,
+            local_bounds,
+        )
+    for k, per in enumerate(periodic):
+        if per:
+            est[k] = _wrap(est[k], bnds[names[k]][0])
+    r = residuals6(est)
+    unc = _uncertainty(jacobian6(est), r, names, 6)
+    ok, verdict = _verdict(names, est, unc, bnds, theta, "w0")
+    rms_px = math.sqrt(float(r @ r) / n)
+    return IdentificationResult(
+        method="classical",
+        cost_form=cost,
+        parameters=KinematicParameters(float(est[0]), float(est[1]), float(est[2])),
+        camera=CameraParameters(scale, float(est[3]), float(est[4]), float(est[5])),
+        names=names,
+        values=est,
+        std_dev=unc.std,
+        covariance=unc.cov,
+        correlation=unc.corr,
+        residual_rms_m=rms_px * scale,
+        residual_rms_px=rms_px,
+        cost=float(classical_cost(est, x, y, theta, u, v, scale)),
+        n_measurements=n,
+        identifiable=ok,
+        identifiability=verdict,
+        de_generations=de.nit,
+        seconds=time.perf_counter() - start,
+        condition_number=unc.cond,
+        dof=unc.dof,
+        fixed_point_m=None,
+        bounds=bnds,
+        seed=seed,
+    )
