@@ -1,0 +1,180 @@
+"""``identify``: identify calibration parameters from a dataset CSV, without ROS.
+
+    identify --method self|classical --dataset FILE [--scale M_PER_PX] [--seed N]
+             [--cost polished|paper] [--json]
+
+Prints a table for people (µm, degrees, ± one standard deviation, identifiability
+verdict) or, with --json, one JSON object in SI units (see
+IdentificationResult.to_dict). Rows are those of the dataset's sequence named like
+the method when the file holds several sequences; classical calibration uses the
+rows with a measured centroid. λ comes from --scale or the dataset's
+``scale_m_per_px`` (required for classical). Errors: one line on stderr, exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import NoReturn
+
+import numpy as np
+
+from .dataset import Dataset, DatasetError, read_dataset
+from .identification import IdentificationResult, identify_classical, identify_self_calibration
+
+PROG = "identify"
+_KNOWN_SEQUENCES = {"scale", "self", "classical", "validate"}
+
+
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise _UsageError(message)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description="Identify XYTheta calibration parameters from a dataset.")
+    p.add_argument("--method", required=True, choices=("self", "classical"))
+    p.add_argument("--dataset", required=True, metavar="FILE", help="dataset CSV")
+    p.add_argument("--scale", type=float, metavar="M_PER_PX", help="lambda [m/px]")
+    p.add_argument("--seed", type=int, default=0, help="differential evolution seed (default 0)")
+    p.add_argument("--cost", choices=("polished", "paper"), default="polished")
+    p.add_argument("--json", action="store_true", help="print one JSON object (SI units)")
+    return p
+
+
+def _rows(data: Dataset, method: str) -> tuple[Dataset, list[str]]:
+    notes: list[str] = []
+    mine = data.sequence == method
+    if not mine.any():
+        names = data.sequences
+        if any(n in _KNOWN_SEQUENCES for n in names):
+            raise DatasetError(
+                f"{data.path}: no '{method}' samples (sequences in the file: "
+                f"{', '.join(names) or 'none'})"
+            )
+        mine = np.ones(len(data), dtype=bool)
+    elif not mine.all():
+        notes.append(f"using the {int(mine.sum())} '{method}' samples of {len(data)}")
+    data = data.select(mine)
+    if method == "classical":
+        found = data.has_centroid
+        if (~found).any():
+            notes.append(f"skipped {int((~found).sum())} samples without a centroid")
+            data = data.select(found)
+    if data.truncated:
+        notes.append("ignored an incomplete last line (interrupted recording)")
+    return data, notes
+
+
+def _deg(rad: float) -> str:
+    return f"{math.degrees(rad):.5f} deg"
+
+
+def _table(result: IdentificationResult, path: str, scale: float | None) -> str:
+    rows = []
+    fmt = {
+        "gamma": lambda v: (f"{math.degrees(v):12.5f} deg", f"{v:+.6e} rad"),
+        "length": lambda v: (f"{v * 1e6:12.4f} um ", f"{v:+.6e} m"),
+        "tau": lambda v: (f"{math.degrees(v):12.4f} deg", f"{v:+.6e} rad"),
+        "zeta": lambda v: (f"{math.degrees(v):12.5f} deg", f"{v:+.6e} rad"),
+        "u0": lambda v: (f"{v:12.3f} px ", ""),
+        "v0": lambda v: (f"{v:12.3f} px ", ""),
+    }
+    std_fmt = {
+        "gamma": lambda s: f"{math.degrees(s):.2g} deg",
+        "length": lambda s: f"{s * 1e6:.2g} um",
+        "tau": lambda s: f"{math.degrees(s):.2g} deg",
+        "zeta": lambda s: f"{math.degrees(s):.2g} deg",
+        "u0": lambda s: f"{s:.2g} px",
+        "v0": lambda s: f"{s:.2g} px",
+    }
+    label = {"gamma": "gamma", "length": "L", "tau": "tau", "zeta": "zeta", "u0": "u0", "v0": "v0"}
+    title = (
+        "self-calibration (eq. 2)" if result.method == "self" else "classical calibration (eq. 3)"
+    )
+    rows.append(
+        f"{title} of {path}: {result.n_measurements} measurements, cost {result.cost_form}, "
+        f"seed {result.seed}"
+    )
+    rows.append(f"  {'parameter':<9} {'value':>16}   {'std dev':<12} SI")
+    for name, value, std in zip(result.names, result.values, result.std_dev, strict=True):
+        shown, si = fmt[name](float(value))
+        sd = std_fmt[name](float(std)) if math.isfinite(std) else "undetermined"
+        rows.append(f"  {label[name]:<9} {shown}  +/- {sd:<12} {si}")
+    if result.camera is not None:
+        rows.append(f"  {'lambda':<9} {float(result.camera.scale) * 1e6:12.5f} um/px (given)")
+    if result.fixed_point_m is not None:
+        fx, fy = result.fixed_point_m
+        rows.append(f"  fixed point (robot frame): ({fx * 1e6:.3f}, {fy * 1e6:.3f}) um")
+    if result.method == "self":
+        rows.append(f"  residual RMS: {result.residual_rms_m * 1e6:.4f} um")
+        if scale:
+            rows.append(f"               ({result.residual_rms_m / scale:.4f} px at lambda)")
+        rows.append(f"  cost (eq. 2): {result.cost * 1e6:.6g} um")
+    else:
+        rows.append(
+            f"  residual RMS: {result.residual_rms_px:.4f} px"
+            f" = {result.residual_rms_m * 1e6:.4f} um"
+        )
+        rows.append(f"  cost (eq. 3): {result.cost:.6g} px")
+    rows.append(
+        f"  DE generations: {result.de_generations}, {result.seconds:.3f} s, "
+        f"condition number {result.condition_number:.3g}"
+    )
+    verdict = "ok" if result.identifiable else "WARNING: " + result.identifiability
+    rows.append(f"  identifiability: {verdict}")
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``identify``; returns the exit status (0 ok, 2 error)."""
+    try:
+        args = _parser().parse_args(argv)
+        if args.scale is not None and not (math.isfinite(args.scale) and args.scale > 0):
+            raise DatasetError(f"--scale must be finite and > 0 m/px, got {args.scale}")
+        data = read_dataset(args.dataset)
+        data, notes = _rows(data, args.method)
+        scale = args.scale if args.scale is not None else data.scale_m_per_px
+        if args.method == "self":
+            result = identify_self_calibration(
+                data.x, data.y, data.theta, seed=args.seed, cost=args.cost
+            )
+        else:
+            if scale is None:
+                raise DatasetError(
+                    f"{args.dataset}: no scale_m_per_px in the dataset; give --scale M_PER_PX"
+                )
+            result = identify_classical(
+                data.x, data.y, data.theta, data.u, data.v, scale, seed=args.seed, cost=args.cost
+            )
+    except _UsageError as exc:
+        print(f"{PROG}: error: {exc} (see {PROG} --help)", file=sys.stderr)
+        return 2
+    except (OSError, ValueError) as exc:
+        text = str(exc).replace("\n", " ")
+        print(f"{PROG}: error: {text}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    except SystemExit as exc:  # --help
+        return exc.code if isinstance(exc.code, int) else 0
+    for note in notes:
+        print(f"{PROG}: note: {note}", file=sys.stderr)
+    if args.json:
+        out = result.to_dict()
+        out["dataset"] = str(args.dataset)
+        print(json.dumps(out, allow_nan=False))
+    else:
+        print(_table(result, str(args.dataset), scale))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
