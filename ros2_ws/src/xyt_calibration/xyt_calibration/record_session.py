@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import signal
 import sys
 import threading
 import time
@@ -46,6 +47,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.typesys.store import Typestore
@@ -266,12 +268,20 @@ class SessionRecorder:
         else:
             self._writer.set_custom_data(full, str(value))
 
-    def stop(self, timeout: float = 30.0) -> RecordingReport:
-        """Unsubscribe, write what is queued, close the bag; return the report."""
+    def stop(self, timeout: float = 30.0, quiet: float = 0.2) -> RecordingReport:
+        """Unsubscribe, write what is queued, close the bag; return the report.
+
+        Messages already delivered to the subscriptions but not yet taken by the
+        executor are recorded first: stop waits (at most 10 x `quiet` s) until
+        no message arrived for `quiet` s. (From inside a callback of a
+        single-threaded executor nothing arrives meanwhile: it costs `quiet` s.)
+        """
         if self._report is not None:
             return self._report
         if self._writer is None:
             raise BagError(f"{self.path}: recorder was not started")
+        if quiet > 0 and self._accepting:
+            self._wait_quiet(quiet)
         with self._sub_lock:
             self._accepting = False
         self._stopped = time.monotonic()
@@ -301,6 +311,17 @@ class SessionRecorder:
                 self._queue.clear()
         self._report = self.report()
         return self._report
+
+    def _wait_quiet(self, quiet: float) -> None:
+        pause = threading.Event()
+        deadline = time.monotonic() + 10 * quiet
+        last = -1
+        while time.monotonic() < deadline:
+            count = sum(t.stats.received for t in self._topics.values())
+            if count == last:
+                return
+            last = count
+            pause.wait(quiet)
 
     def __enter__(self) -> SessionRecorder:
         return self.start()
@@ -467,7 +488,7 @@ def _custom_pairs(items: Sequence[str]) -> dict[str, str]:
         key, sep, value = item.partition("=")
         if not sep or not key:
             raise argparse.ArgumentTypeError(f"--custom-data needs KEY=VALUE, got {item!r}")
-        out[key if "." in key else METADATA_PREFIX + key] = value
+        out[key if key.startswith(METADATA_PREFIX) else METADATA_PREFIX + key] = value
     return out
 
 
@@ -498,12 +519,39 @@ def _parser() -> argparse.ArgumentParser:
         nargs="+",
         default=[],
         metavar="KEY=VALUE",
-        help="metadata stored in the bag (KEY without a dot gets 'xyt_calibration.')",
+        help="metadata stored in the bag's custom_data as xyt_calibration.KEY "
+        "(e.g. seed=42, self.seed=42)",
     )
     p.add_argument(
         "--no-verify", action="store_true", help="write bytes as received, without checking"
     )
     return p
+
+
+_STOP = threading.Event()
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    _STOP.set()  # the spin loop ends within 0.1 s; no exception inside a callback
+
+
+def _drain(executor: SingleThreadedExecutor, recorder: SessionRecorder, quiet: float = 0.3) -> None:
+    """Take what the subscriptions still hold: spin until `quiet` s pass without a message."""
+    if not rclpy.ok():
+        return
+    deadline = time.monotonic() + 10 * quiet
+    report = recorder.report
+    last, since = -1, time.monotonic()
+    try:
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+            count = sum(s.received for s in report().topics.values())
+            if count != last:
+                last, since = count, time.monotonic()
+            elif time.monotonic() - since >= quiet:
+                return
+    except Exception:  # noqa: BLE001 - shutting down anyway
+        return
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -519,7 +567,11 @@ def main(argv: list[str] | None = None) -> int:
     if output.exists():
         print(f"record_session: {output} exists already; not overwriting it", file=sys.stderr)
         return 2
-    rclpy.init(args=argv)
+    # Ctrl-C / SIGTERM must not shut the context down before the messages still
+    # waiting in the subscriptions have been taken: handle them here.
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, _interrupt)
     node = Node("session_recorder")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -543,12 +595,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f"recording {', '.join(recorder.topics)} into {output} (Ctrl-C stops)", flush=True)
     deadline = time.monotonic() + args.duration if args.duration > 0 else None
     try:
-        while rclpy.ok() and (deadline is None or time.monotonic() < deadline):
+        while (
+            rclpy.ok() and not _STOP.is_set() and (deadline is None or time.monotonic() < deadline)
+        ):
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        report = recorder.stop()
+        _drain(executor, recorder)
+        report = recorder.stop(quiet=0.0)
         print(report.summary(), flush=True)
         try:
             node.destroy_node()

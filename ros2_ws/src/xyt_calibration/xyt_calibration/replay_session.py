@@ -289,6 +289,13 @@ def _parser() -> argparse.ArgumentParser:
         help="wait up to S seconds until every topic has a subscriber before playing",
     )
     p.add_argument(
+        "--delay",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="wait S seconds (wall) before playing, for subscribers to match",
+    )
+    p.add_argument(
         "--depth", type=int, default=100, help="keep-last depth offered for volatile topics"
     )
     return p
@@ -322,6 +329,8 @@ def main(argv: list[str] | None = None) -> int:
             args.wait_for_subscribers
         ):
             print("replay_session: not every topic has a subscriber; playing anyway", flush=True)
+        if args.delay > 0:
+            threading.Event().wait(args.delay)
         print(f"playing {args.bag}: {', '.join(player.topics)}", flush=True)
         report = player.play(should_stop=lambda: not rclpy.ok())
         print(report.summary(), flush=True)
