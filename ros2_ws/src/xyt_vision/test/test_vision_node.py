@@ -1,0 +1,246 @@
+"""vision_node as its own process over DDS: centroids of rendered frames, reasons, drops.
+
+Best-effort images of 786 kB are often lost between processes with Fast DDS's default
+transports (see config/fastdds_large_images.xml), so every exchange here re-publishes
+until the answer for that frame's stamp arrives.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from sensor_msgs.msg import Image  # noqa: E402
+from xyt_interfaces.msg import Centroid  # noqa: E402
+from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
+from xyt_vision.image_convert import array_to_image_fields  # noqa: E402
+from xyt_vision.render import MicroscopeRenderer  # noqa: E402
+
+TOL_PX = 0.03
+
+
+class Exchange:
+    """Publishes images and matches the centroids that come back by stamp."""
+
+    def __init__(self, ros, image_topic="/camera/image_raw", centroid_topic="/xyt/centroid"):
+        self.ros = ros
+        self.pub = ros.node.create_publisher(Image, image_topic, qos_profile_sensor_data)
+        self.lock = threading.Lock()
+        self.centroids: list[Centroid] = []
+        self.event = threading.Event()
+        ros.node.create_subscription(Centroid, centroid_topic, self._on_centroid, 50)
+        self._stamp = 0
+
+    def _on_centroid(self, msg):
+        with self.lock:
+            self.centroids.append(msg)
+        self.event.set()
+
+    def next_stamp(self):
+        self._stamp += 1
+        return self._stamp
+
+    def image(self, fields, frame_id="camera"):
+        msg = Image(**fields)
+        msg.header.stamp.sec = 1000
+        msg.header.stamp.nanosec = self.next_stamp()
+        msg.header.frame_id = frame_id
+        return msg
+
+    def find(self, nanosec):
+        with self.lock:
+            return next((c for c in self.centroids if c.header.stamp.nanosec == nanosec), None)
+
+    def ask(self, msg, timeout=60.0):
+        """Publish msg (again every 0.3 s) until its centroid arrives; return it."""
+        wait_for(lambda: self.pub.get_subscription_count() > 0, what="vision_node's subscription")
+        stamp = msg.header.stamp.nanosec
+
+        def answered():
+            self.event.clear()
+            got = self.find(stamp)
+            if got is None:
+                self.pub.publish(msg)
+                self.event.wait(0.3)
+                got = self.find(stamp)
+            return got
+
+        return wait_for(answered, timeout, f"the centroid of frame {stamp}")
+
+
+@pytest.fixture(scope="module")
+def vision():
+    proc = NodeProcess("xyt_vision", "vision_node")
+    yield proc
+    assert proc.stop() in (0, -2, 130), proc.output()
+
+
+@pytest.fixture
+def exchange(ros, vision):
+    return Exchange(ros)
+
+
+def test_centroids_of_rendered_frames_in_every_encoding(exchange):
+    rng = np.random.default_rng(4)
+    r8 = MicroscopeRenderer(seed=1)
+    r16 = MicroscopeRenderer(seed=2, bit_depth=16)
+    cases = []
+    for encoding in ("mono8", "mono8", "mono8", "bgr8", "rgb8", "mono16"):
+        u, v = rng.uniform(150, 870), rng.uniform(150, 610)
+        if encoding == "mono16":
+            fields = array_to_image_fields(r16.render(u, v), "mono16")
+        else:
+            grey = r8.render(u, v)
+            pixels = grey if encoding == "mono8" else np.repeat(grey[:, :, None], 3, axis=2)
+            fields = array_to_image_fields(pixels, encoding)
+        cases.append((encoding, u, v, exchange.image(fields, frame_id=f"cam_{encoding}")))
+    for encoding, u, v, msg in cases:
+        c = exchange.ask(msg)
+        assert c.found, (encoding, c.reason)
+        assert c.reason == ""
+        assert abs(c.u - u) < TOL_PX and abs(c.v - v) < TOL_PX, (encoding, c.u - u, c.v - v)
+        assert abs(c.u_binary - u) < 0.3 and abs(c.v_binary - v) < 0.3
+        assert c.radius == pytest.approx(107.1, abs=1.0)
+        assert 0.85 < c.circularity <= 1.0 and 0.5 < c.contrast < 0.8
+        assert c.header.stamp == msg.header.stamp and c.header.frame_id == f"cam_{encoding}"
+
+
+@pytest.mark.parametrize(
+    "fields,reason",
+    [
+        (
+            {"height": 4, "width": 4, "encoding": "yuv422", "step": 8, "data": bytes(32)},
+            "bad image: unsupported encoding 'yuv422'",
+        ),
+        (
+            {"height": 768, "width": 1024, "encoding": "mono8", "step": 1024, "data": bytes(99)},
+            "bad image: data has 99 B but step 1024 B x height 768",
+        ),
+        ({"height": 0, "width": 0, "encoding": "mono8", "step": 0, "data": b""}, "bad image: empt"),
+        (
+            {"height": 4, "width": 4, "encoding": "mono16", "step": 7, "data": bytes(28)},
+            "bad image: step 7 B is less than",
+        ),
+        (array_to_image_fields(np.full((768, 1024), 128, np.uint8), "mono8"), "blank image"),
+        (
+            array_to_image_fields(MicroscopeRenderer(seed=3).render(-900.0, 0.0), "mono8"),
+            "no sphere",
+        ),
+        (
+            array_to_image_fields(MicroscopeRenderer(seed=3).render(20.0, 300.0), "mono8"),
+            "touches border",
+        ),
+    ],
+    ids=["encoding", "size", "empty", "step", "blank", "no-sphere", "border"],
+)
+def test_bad_frames_give_found_false_with_the_reason(exchange, vision, fields, reason):
+    c = exchange.ask(exchange.image(fields))
+    assert not c.found
+    assert c.reason.startswith(reason), c.reason
+    assert math.isnan(c.u) and math.isnan(c.v)
+    assert vision.returncode is None  # still running
+
+
+def test_invalid_parameters_are_refused_by_name():
+    proc = NodeProcess(
+        "xyt_vision", "vision_node", params={"min_radius_px": 150.0, "max_radius_px": 100.0}
+    )
+    assert proc.wait(60) == 2
+    assert "max_radius_px (100.0) must be >= min_radius_px (150.0)" in proc.output()
+    proc.stop()
+    proc = NodeProcess("xyt_vision", "vision_node", params={"threshold_method": "mean"})
+    assert proc.wait(60) == 2
+    assert "threshold_method must be 'otsu' or 'fixed'" in proc.output()
+    proc.stop()
+
+
+def test_overload_drops_the_oldest_and_reports_it(ros):
+    # its own name and topics: the module's vision_node may be running beside it
+    remap = ["-r", "__node:=vision_overload", "-r", "/camera/image_raw:=/overload/image"]
+    remap += ["-r", "/xyt/centroid:=/overload/centroid"]
+    proc = NodeProcess(
+        "xyt_vision",
+        "vision_node",
+        ["--ros-args", *remap],
+        params={"queue_size": 1, "fault_processing_delay": 0.3},
+    )
+    try:
+        ex = Exchange(ros, "/overload/image", "/overload/centroid")
+        diags = ros.collect(DiagnosticArray, "/diagnostics")
+        frame = array_to_image_fields(MicroscopeRenderer(seed=5).render(500.0, 400.0), "mono8")
+        first = ex.ask(ex.image(frame))  # the node is up and matched
+        assert first.found
+        burst = [ex.image(frame) for _ in range(20)]
+        done = threading.Event()
+
+        def send():  # 20 frames in ~0.4 s while each takes > 0.3 s to process
+            for msg in burst:
+                ex.pub.publish(msg)
+                done.wait(0.02)
+
+        sender = threading.Thread(target=send)
+        sender.start()
+        sender.join(timeout=30)
+
+        def status():
+            for arr in reversed(diags):
+                for s in arr.status:
+                    if s.name == "vision_overload: centroid":
+                        return {kv.key: kv.value for kv in s.values}, s
+            return None
+
+        def settled():
+            st = status()
+            if st is None:
+                return None
+            values, s = st
+            keys = ("frames_received", "frames_processed", "frames_dropped", "frames_queued")
+            n = {k: int(values[k]) for k in keys}
+            if n["frames_dropped"] and n["frames_queued"] == 0:
+                with ex.lock:
+                    published = len(ex.centroids)
+                quiet = n["frames_received"] == n["frames_processed"] + n["frames_dropped"]
+                if quiet and n["frames_processed"] == published:
+                    return n, s
+            return None
+
+        counts, _ = wait_for(settled, 60, "diagnostics reporting the drops")
+        assert counts["frames_dropped"] >= 1
+        assert counts["frames_processed"] >= 2  # the first frame and the burst's last
+        # a WARN status named the drops in the period they happened
+        warned = [
+            s
+            for arr in diags
+            for s in arr.status
+            if s.name == "vision_overload: centroid" and s.level == DiagnosticStatus.WARN
+        ]
+        assert any("dropped" in s.message for s in warned)
+        # frames are processed in order (the queue drops its oldest, see test_frame_queue)
+        with ex.lock:
+            stamps = [c.header.stamp.nanosec for c in ex.centroids]
+        assert stamps == sorted(stamps)
+        assert stamps[-1] > first.header.stamp.nanosec
+        assert ex.ask(ex.image(frame)).found  # and the node carries on
+    finally:
+        assert proc.stop() in (0, -2, 130), proc.output()
+
+
+def test_diagnostics_come_without_frames(ros, vision):
+    """Diagnostics come once per second even without frames (and say so)."""
+    msg = ros.wait_for_message(
+        DiagnosticArray,
+        "/diagnostics",
+        lambda a: any(s.name == "vision_node: centroid" for s in a.status),
+        timeout=60,
+    )
+    s = next(s for s in msg.status if s.name == "vision_node: centroid")
+    values = {kv.key: kv.value for kv in s.values}
+    assert values["frames_dropped"] == "0" and values["queue_size"] == "2"
+    assert s.level == DiagnosticStatus.OK
