@@ -90,6 +90,14 @@ def test_classical_poses_are_five_squares_with_theta_varied():
     assert [p.cycle for p in first] == list(range(len(first)))
     xs = np.array([p.x for p in first])
     assert xs.max() - xs.min() == pytest.approx(300e-6)
+    # The same measurements as the science core's trajectory, in a +X / +Y order.
+    plain = classical_poses(monotone=False)
+    assert sorted((p.x, p.y, p.theta) for p in poses) == sorted((p.x, p.y, p.theta) for p in plain)
+    for k in squares:
+        q = np.array([(p.x, p.y) for p in poses if p.pose == k])
+        d = np.diff(q, axis=0)
+        backwards = np.sum((d[:, 0] < -1e-12) | (d[:, 1] < -1e-12))
+        assert backwards == 2  # top side start, left side start
 
 
 def test_paper_validation_plans_follow_table_iv():

@@ -168,20 +168,48 @@ def classical_poses(
     squares: int = CLASSICAL_SQUARES,
     side: float = CLASSICAL_SIDE_M,
     centre: tuple[float, float] = CLASSICAL_CENTRE_M,
+    monotone: bool = True,
 ) -> list[JointPose]:
     """The classical calibration trajectory: five concentric squares, Theta varied per square.
 
     `pose` is the square number; `cycle` the measurement's place along its square.
+    With `monotone` (default) each square's points are visited side by side in the
+    +X / +Y direction (bottom and top left to right, right and left bottom to top):
+    the same measurements as `synthetic.classical_trajectory`, in an order where
+    every move but two per square ends moving +X / +Y, so a unidirectional approach
+    (backlash on one side) costs no extra move.
     """
     x, y, theta = classical_trajectory(measurements, squares, side, centre)
+    groups: list[list[int]] = [[0]] if len(x) else []
+    for n in range(1, len(x)):
+        if theta[n] != theta[n - 1]:
+            groups.append([])
+        groups[-1].append(n)
     out: list[JointPose] = []
-    square, along = 0, 0
-    for n in range(len(x)):
-        if n and theta[n] != theta[n - 1]:
-            square, along = square + 1, 0
-        out.append(JointPose(float(x[n]), float(y[n]), float(theta[n]), pose=square, cycle=along))
-        along += 1
+    for square, members in enumerate(groups):
+        order = _monotone_tour(x[members], y[members]) if monotone else range(len(members))
+        for along, k in enumerate(order):
+            n = members[k]
+            out.append(JointPose(float(x[n]), float(y[n]), float(theta[n]), square, along))
     return out
+
+
+def _monotone_tour(x: np.ndarray, y: np.ndarray) -> list[int]:
+    """Indices of a square's perimeter points: bottom, right, top, left; each +X or +Y."""
+    tol = 1e-9 * max(float(np.ptp(x)), float(np.ptp(y)), 1e-12)
+    x_max, y_min, y_max = x.max(), y.min(), y.max()
+    sides: list[list[int]] = [[], [], [], []]
+    for i in range(len(x)):
+        if abs(y[i] - y_min) <= tol:
+            sides[0].append(i)
+        elif abs(x[i] - x_max) <= tol:
+            sides[1].append(i)
+        elif abs(y[i] - y_max) <= tol:
+            sides[2].append(i)
+        else:
+            sides[3].append(i)
+    keys = (x, y, x, y)
+    return [i for s, key in zip(sides, keys, strict=True) for i in sorted(s, key=lambda i: key[i])]
 
 
 # -- ISO 9283 validation ------------------------------------------------------------------
