@@ -185,7 +185,7 @@ class GcsConnection:
         """Write `command`; if `label` is given read and split the reply."""
         if self.link.needs_resync:
             self._resync(address, command)
-        self.link.discard_input()
+        self.link.discard_input(label or command)
         self.link.write(self._encode(address, command), label or command)
         if label is None:
             return None

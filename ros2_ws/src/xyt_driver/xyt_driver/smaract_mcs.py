@@ -209,7 +209,7 @@ class McsConnection:
     ) -> list[int] | str:
         if self.link.needs_resync:
             self._resync(command)
-        self.link.discard_input()
+        self.link.discard_input(command)
         self.link.write(f":{command}\n".encode("ascii"), command)
         deadline = time.monotonic() + self.link.timeout
         while True:

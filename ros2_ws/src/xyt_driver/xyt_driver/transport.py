@@ -160,10 +160,10 @@ class SerialLink:
             except _PORT_ERRORS as exc:
                 self._lost(command, exc)
 
-    def discard_input(self) -> None:
-        """Drop whatever has arrived and not been read (stale replies)."""
-        self._require_open("(flush)")
-        self._discard_input()
+    def discard_input(self, command: str = "") -> None:
+        """Drop whatever has arrived and not been read (stale replies) before `command`."""
+        self._require_open(command)
+        self._discard_input(command)
 
     def read_reply(
         self,
@@ -223,19 +223,20 @@ class SerialLink:
             )
         return port
 
-    def _discard_input(self) -> None:
+    def _discard_input(self, command: str = "") -> None:
         port = self._serial
         if port is None:
             return
         try:
             port.reset_input_buffer()
         except _PORT_ERRORS as exc:
-            self._lost("(flush)", exc)
+            self._lost(command, exc)
 
     def _lost(self, command: str, exc: BaseException) -> NoReturn:
         self.close()
+        at = f" (at {command!r})" if command else ""
         raise LinkDisconnected(
-            f"port {self.url} ({self.name}) disconnected while sending {command!r}: {exc}",
+            f"port {self.url} ({self.name}) disconnected{at}: {exc}",
             port=self.url,
             command=command,
         ) from exc
