@@ -1,0 +1,522 @@
+"""driver_node: the X, Y (PI C-863) and Θ (SmarAct MCS) stages on ROS 2.
+
+Interface (docs/conventions.md): `/xyt/joint_states` (JointState, m, m, rad, at
+`publish_rate`), action `/xyt/move_joints` (MoveJoints), action `/xyt/reference`
+(Reference), service `/xyt/stop` (Trigger), service `/xyt/controller_info`
+(GetControllerInfo), `/diagnostics` at 1 Hz. Parameters: `driver_config.PARAMETERS`
+(config/driver.yaml), validated before any port is opened; a nonsensical value
+ends start-up with exit code 2 and a message naming the parameter.
+
+Behaviour
+- One goal at a time (move or reference). An invalid goal, or any goal while
+  another runs, is accepted and aborted at once with `"refused: <reason>"`
+  (docs/conventions.md); the running goal is not disturbed.
+- Cancel is always accepted; the cancel callback itself stops the stages, so
+  the stop commands leave within milliseconds of the request (the result
+  message reports how long the stop took).
+- Any controller fault while a goal runs (error code, no/garbled/truncated/slow
+  reply, disconnect) aborts it with the fault in the message and the
+  controller's code in `error_code`; the other stages are stopped.
+- A lost port is reported in /diagnostics and reopened every `reconnect_period`;
+  reconnecting never moves a stage. Joint states then carry the joints that
+  could be read.
+
+A plain Node, not a lifecycle node: without ros2cli/launch (the embedded set-up)
+nothing would drive the transitions, and sim_stage offers the same interface
+unmanaged. The lifecycle guarantees are kept: parameters are validated before
+the ports open, the ports open before the interface is offered, and motion
+only ever starts from a goal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from xyt_calibration.kinematics import JointLimits, UnreachableError
+from xyt_interfaces.action import MoveJoints, Reference
+from xyt_interfaces.srv import GetControllerInfo
+
+from xyt_driver.axes import AxisError
+from xyt_driver.driver_config import PARAMETERS, DriverConfig, ParameterError
+from xyt_driver.stage import Sample, Stage
+
+NODE_NAME = "driver_node"
+FEEDBACK_PERIOD = 0.05  # [s] between MoveJoints feedback messages
+
+
+@dataclass
+class _Goal:
+    """The goal that owns the stages."""
+
+    kind: str  # "move" or "reference"
+    handle: object
+    sent_at: float = math.inf  # monotonic time the motion commands went out
+    cancel: threading.Event = field(default_factory=threading.Event)
+    stop: threading.Event = field(default_factory=threading.Event)
+    wake: threading.Event = field(default_factory=threading.Event)
+    fault: AxisError | None = None
+    stop_took: float | None = None  # [s] cancel request → stop commands acknowledged
+
+
+class DriverNode(Node):
+    """The stage driver; see the module docstring."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        for name, (default, text) in PARAMETERS.items():
+            self.declare_parameter(
+                name,
+                default,
+                ParameterDescriptor(description=text, read_only=True, dynamic_typing=True),
+            )
+        self.config = DriverConfig.from_parameters(
+            {name: self.get_parameter(name).value for name in PARAMETERS}
+        )
+        self.stage = Stage(self.config, log=self._log)
+        self._goal: _Goal | None = None
+        self._goal_lock = threading.Lock()
+        self._latest: Sample | None = None
+        self._published = 0
+        self._rate_window = (time.monotonic(), 0)
+        self._rate = 0.0
+
+        self.stage.connect_due()  # "configure": open the ports before offering the interface
+
+        io_group = MutuallyExclusiveCallbackGroup()  # serial polling: one cycle at a time
+        group = ReentrantCallbackGroup()
+        self._joint_pub = self.create_publisher(JointState, "/xyt/joint_states", 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0 / self.config["publish_rate"], self._poll, callback_group=io_group)
+        self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
+        ActionServer(
+            self,
+            MoveJoints,
+            "/xyt/move_joints",
+            self._execute_move,
+            goal_callback=lambda _goal: GoalResponse.ACCEPT,
+            cancel_callback=self._on_cancel,
+            callback_group=group,
+        )
+        ActionServer(
+            self,
+            Reference,
+            "/xyt/reference",
+            self._execute_reference,
+            goal_callback=lambda _goal: GoalResponse.ACCEPT,
+            cancel_callback=self._on_cancel,
+            callback_group=group,
+        )
+        self.create_service(Trigger, "/xyt/stop", self._on_stop, callback_group=group)
+        self.create_service(
+            GetControllerInfo, "/xyt/controller_info", self._on_info, callback_group=group
+        )
+        ports = ", ".join(f"{p.url} ({'up' if p.connected else 'down'})" for p in self.stage.ports)
+        self.get_logger().info(f"driver up: {ports}")
+
+    def _log(self, level: str, message: str) -> None:
+        # one call site per severity: rclpy refuses a severity change at one site
+        if level == "info":
+            self.get_logger().info(message)
+        elif level == "warn":
+            self.get_logger().warning(message)
+        else:
+            self.get_logger().error(message)
+
+    # -- polling and joint states -----------------------------------------------
+
+    def _poll(self) -> None:
+        try:
+            self._poll_once()
+        except Exception:  # noqa: BLE001 - a bug in one cycle must not stop the driver
+            self.get_logger().error(f"poll cycle failed:\n{traceback.format_exc()}")
+
+    def _poll_once(self) -> None:
+        self.stage.connect_due()
+        goal = self._goal
+        sample = self.stage.sample(with_status=goal is not None)
+        if goal is not None and sample.faults and goal.fault is None:
+            goal.fault = sample.faults[0]
+        self._latest = sample
+        if goal is not None:
+            goal.wake.set()
+        self._publish_joint_state(sample)
+
+    def _publish_joint_state(self, sample: Sample) -> None:
+        read = [i for i, p in enumerate(sample.positions) if p is not None]
+        if not read:
+            return
+        msg = JointState()
+        mean_t = sum(sample.times[i] for i in read) / len(read)
+        age = max(0.0, time.monotonic() - mean_t)
+        msg.header.stamp = (self.get_clock().now() - Duration(seconds=age)).to_msg()
+        msg.name = [self.stage.joints[i].name for i in read]
+        msg.position = [float(sample.positions[i]) for i in read]
+        if all(sample.velocities[i] is not None for i in read):
+            msg.velocity = [float(sample.velocities[i]) for i in read]
+        self._joint_pub.publish(msg)
+        self._published += 1
+
+    # -- goals ------------------------------------------------------------------
+
+    def _claim(self, kind: str, handle: object) -> tuple[_Goal | None, str]:
+        with self._goal_lock:
+            if self._goal is not None:
+                running = "move" if self._goal.kind == "move" else "reference move"
+                return None, f"another {running} is running"
+            self._goal = _Goal(kind, handle)
+            return self._goal, ""
+
+    def _release(self, goal: _Goal) -> None:
+        with self._goal_lock:
+            if self._goal is goal:
+                self._goal = None
+
+    def _refuse(self, handle: object, result: object, reason: str, code: int = 0) -> object:
+        self.get_logger().warning(f"goal refused: {reason}")
+        result.message = f"refused: {reason}"
+        if hasattr(result, "error_code"):
+            result.error_code = code
+        handle.abort()
+        return result
+
+    def _fill(self, result: object, goal: _Goal | None = None) -> None:
+        """Copy the joint positions into a MoveJoints message; with `goal`, from a new sample."""
+        if not hasattr(result, "theta"):
+            return  # a Reference result carries no positions
+        if goal is not None:
+            since = time.monotonic()
+            deadline = since + 5.0 / self.config["publish_rate"] + 0.5
+            while time.monotonic() < deadline:
+                latest = self._latest
+                if latest is not None and latest.started > since:
+                    break
+                goal.wake.wait(0.02)
+                goal.wake.clear()
+        sample = self._latest
+        if sample is not None:
+            for attr, value in zip(("x", "y", "theta"), sample.positions, strict=True):
+                if value is not None:
+                    setattr(result, attr, float(value))
+
+    def _abort(
+        self, handle: object, goal: _Goal, result: object, message: str, code: int = 0
+    ) -> object:
+        self.get_logger().error(f"goal aborted: {message}")
+        self._fill(result, goal)
+        result.message = message
+        if hasattr(result, "error_code"):
+            result.error_code = code
+        handle.abort()
+        return result
+
+    def _stop_after(self, what: AxisError | str) -> str:
+        problems = self.stage.stop_all()
+        tail = "stages stopped" if not problems else f"stop incomplete: {'; '.join(problems)}"
+        return f"{what} ({tail})"
+
+    def _unavailable(self, wanted: list[bool]) -> str:
+        down = [j for j, w in zip(self.stage.joints, wanted, strict=True) if w]
+        down = [j for j in down if not j.port.connected]
+        return ", ".join(f"{j.name} disconnected ({j.port.reason})" for j in down)
+
+    def _move_refusal(self, targets: tuple[float, ...], timeout: float) -> tuple[str, int]:
+        if not all(math.isfinite(v) for v in (*targets, timeout)):
+            return f"non-finite goal {targets}, timeout {timeout}", 0
+        if timeout < 0:
+            return f"negative timeout {timeout} s", 0
+        down = self._unavailable([True] * 3)
+        if down:
+            return down, 0
+        unreferenced = [j.name for j in self.stage.joints if not j.referenced]
+        if unreferenced:
+            return f"axes not referenced: {', '.join(unreferenced)} (use /xyt/reference)", 5
+        (x_lo, x_hi), (y_lo, y_hi), (t_lo, t_hi) = (j.limits for j in self.stage.joints)
+        try:
+            JointLimits(x_lo, x_hi, y_lo, y_hi, t_lo, t_hi).check(*targets)
+        except UnreachableError as exc:
+            return str(exc), 7
+        if self._latest is None or not self._latest.complete():
+            return "joint positions not known yet", 0
+        return "", 0
+
+    def _on_cancel(self, handle: object) -> CancelResponse:
+        goal = self._goal
+        if goal is not None and goal.handle is handle and not goal.cancel.is_set():
+            start = time.monotonic()
+            problems = self.stage.stop_all()
+            goal.stop_took = time.monotonic() - start
+            if problems:
+                self.get_logger().error(f"cancel: stop incomplete: {'; '.join(problems)}")
+            goal.cancel.set()
+            goal.wake.set()
+        return CancelResponse.ACCEPT
+
+    def _canceled(self, handle: object, goal: _Goal, result: object) -> object:
+        if goal.stop_took is None:  # cancel seen before the callback ran (not expected)
+            self._on_cancel(handle)
+        self._fill(result, goal)
+        result.message = f"canceled: stages stopped {goal.stop_took * 1e3:.0f} ms after the request"
+        handle.canceled()
+        return result
+
+    def _execute_move(self, handle: object) -> MoveJoints.Result:
+        request = handle.request
+        result = MoveJoints.Result()
+        self._fill(result)
+        targets = (request.x, request.y, request.theta)
+        reason, code = self._move_refusal(targets, request.timeout)
+        if reason:
+            return self._refuse(handle, result, reason, code)
+        goal, busy = self._claim("move", handle)
+        if goal is None:
+            return self._refuse(handle, result, busy)
+        try:
+            start = tuple(self._latest.positions)
+            try:
+                self.stage.move(targets)
+            except AxisError as exc:
+                return self._abort(handle, goal, result, self._stop_after(exc), exc.code)
+            goal.sent_at = time.monotonic()
+            timeout = (
+                request.timeout
+                or self.config["default_timeout"]
+                or self.stage.travel_time(start, targets) + self.config["move_timeout_margin"]
+            )
+            return self._follow_move(handle, goal, result, start, targets, timeout)
+        finally:
+            self._release(goal)
+
+    def _follow_move(
+        self,
+        handle: object,
+        goal: _Goal,
+        result: MoveJoints.Result,
+        start: tuple[float, ...],
+        targets: tuple[float, ...],
+        timeout: float,
+    ) -> MoveJoints.Result:
+        deadline = goal.sent_at + timeout
+        distances = [abs(t - s) for s, t in zip(start, targets, strict=True)]
+        next_feedback = 0.0
+        while True:
+            goal.wake.wait(0.1)
+            goal.wake.clear()
+            sample = self._latest
+            if goal.cancel.is_set() or handle.is_cancel_requested:
+                return self._canceled(handle, goal, result)
+            if goal.stop.is_set():
+                return self._abort(handle, goal, result, "stopped by /xyt/stop", 10)
+            if goal.fault is not None:
+                return self._abort(
+                    handle, goal, result, self._stop_after(goal.fault), goal.fault.code
+                )
+            fresh = sample is not None and sample.started > goal.sent_at and sample.complete()
+            if fresh and self.stage.arrived(sample, targets):
+                self._fill(result)
+                result.message = "on target"
+                handle.succeed()
+                return result
+            now = time.monotonic()
+            if now > deadline:
+                late = [
+                    f"{j.name} at {p!r}, target {t!r}"
+                    for j, p, t, on in zip(
+                        self.stage.joints, sample.positions, targets, sample.on_target, strict=True
+                    )
+                    if p is None or not on or abs(p - t) > j.tolerance
+                ]
+                message = f"timeout: not on target after {timeout:.2f} s: {'; '.join(late)}"
+                return self._abort(handle, goal, result, self._stop_after(message))
+            if fresh and now >= next_feedback:
+                next_feedback = now + FEEDBACK_PERIOD
+                feedback = MoveJoints.Feedback()
+                feedback.x, feedback.y, feedback.theta = (float(p) for p in sample.positions)
+                feedback.remaining = max(
+                    (abs(t - p) / d if d > 0 else 0.0)
+                    for p, t, d in zip(sample.positions, targets, distances, strict=True)
+                )
+                handle.publish_feedback(feedback)
+
+    def _execute_reference(self, handle: object) -> Reference.Result:
+        request = handle.request
+        which = [request.x, request.y, request.theta]
+        result = Reference.Result()
+        result.referenced = [j.referenced for j in self.stage.joints]
+        if not any(which):
+            return self._refuse(handle, result, "no axis selected")
+        down = self._unavailable(which)
+        if down:
+            return self._refuse(handle, result, down)
+        goal, busy = self._claim("reference", handle)
+        if goal is None:
+            return self._refuse(handle, result, busy)
+        names = ", ".join(j.name for j, w in zip(self.stage.joints, which, strict=True) if w)
+        try:
+            try:
+                self.stage.start_reference(which)
+            except AxisError as exc:
+                return self._abort(handle, goal, result, self._stop_after(exc))
+            goal.sent_at = time.monotonic()
+            handle.publish_feedback(Reference.Feedback(stage=f"referencing {names}"))
+            deadline = goal.sent_at + self.config["reference_timeout"]
+            while True:
+                goal.wake.wait(0.05)
+                goal.wake.clear()
+                result.referenced = [j.referenced for j in self.stage.joints]
+                if goal.cancel.is_set() or handle.is_cancel_requested:
+                    return self._canceled(handle, goal, result)
+                if goal.stop.is_set():
+                    return self._abort(handle, goal, result, "stopped by /xyt/stop")
+                if goal.fault is not None:
+                    return self._abort(handle, goal, result, self._stop_after(goal.fault))
+                try:
+                    done = self.stage.poll_referenced(which)
+                except AxisError as exc:
+                    return self._abort(handle, goal, result, self._stop_after(exc))
+                result.referenced = done
+                if all(d for d, w in zip(done, which, strict=True) if w):
+                    result.message = f"referenced: {names}"
+                    handle.succeed()
+                    return result
+                if time.monotonic() > deadline:
+                    timeout = self.config["reference_timeout"]
+                    message = f"timeout: {names} not referenced after {timeout:.0f} s"
+                    return self._abort(handle, goal, result, self._stop_after(message))
+        finally:
+            self._release(goal)
+
+    # -- services ---------------------------------------------------------------
+
+    def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        problems = self.stage.stop_all()
+        goal = self._goal
+        if goal is not None:
+            goal.stop.set()
+            goal.wake.set()
+        response.success = not problems
+        response.message = "all axes stopped" if not problems else "; ".join(problems)
+        return response
+
+    def _on_info(
+        self, _request: GetControllerInfo.Request, response: GetControllerInfo.Response
+    ) -> GetControllerInfo.Response:
+        joints = self.stage.joints
+        response.axes = [j.name for j in joints]
+        response.identities = [j.identity for j in joints]
+        response.ports = [j.port.url for j in joints]
+        response.connected = [j.port.connected for j in joints]
+        response.referenced = [j.referenced for j in joints]
+        response.lower_limits = [float(j.limits[0]) for j in joints]
+        response.upper_limits = [float(j.limits[1]) for j in joints]
+        return response
+
+    # -- diagnostics ------------------------------------------------------------
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        t0, n0 = self._rate_window
+        if now > t0:
+            self._rate = (self._published - n0) / (now - t0)
+        self._rate_window = (now, self._published)
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        for joint in self.stage.joints:
+            port = joint.port
+            recent = joint.last_error_time is not None and now - joint.last_error_time < 10.0
+            if not port.connected:
+                level, message = DiagnosticStatus.ERROR, f"disconnected: {port.reason}"
+            elif recent:
+                level, message = DiagnosticStatus.WARN, f"connected; last error: {joint.last_error}"
+            else:
+                level, message = DiagnosticStatus.OK, "connected"
+            age = "" if joint.last_error_time is None else f"{now - joint.last_error_time:.1f}"
+            status = DiagnosticStatus(
+                level=level,
+                name=f"{NODE_NAME}: {joint.name}",
+                hardware_id=joint.identity or port.url,
+                message=message,
+            )
+            status.values = [
+                KeyValue(key=key, value=str(value))
+                for key, value in (
+                    ("connected", str(port.connected).lower()),
+                    ("referenced", str(joint.referenced).lower()),
+                    ("port", port.url),
+                    ("where", joint.where),
+                    ("last_error", joint.last_error),
+                    ("last_error_code", joint.last_error_code),
+                    ("last_error_age_s", age),
+                    ("errors", joint.errors),
+                    ("reconnects", port.reconnects),
+                )
+            ]
+            array.status.append(status)
+        target = self.config["publish_rate"]
+        rate = DiagnosticStatus(
+            level=DiagnosticStatus.OK if self._rate >= 0.8 * target else DiagnosticStatus.WARN,
+            name=f"{NODE_NAME}: joint_states",
+            hardware_id=NODE_NAME,
+            message=f"{self._rate:.1f} Hz",
+        )
+        rate.values = [
+            KeyValue(key="publish_rate_hz", value=f"{self._rate:.2f}"),
+            KeyValue(key="target_rate_hz", value=f"{target:.2f}"),
+        ]
+        array.status.append(rate)
+        self._diag_pub.publish(array)
+
+    def shutdown(self) -> None:
+        """Stop a running goal's motion and close the ports."""
+        if self._goal is not None:
+            self.stage.stop_all()
+        self.stage.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the driver (parameters: driver_config.PARAMETERS or config/driver.yaml)."""
+    argv = list(sys.argv if argv is None else argv)
+    parser = argparse.ArgumentParser(
+        prog=NODE_NAME,
+        description="Driver of the XYTheta stages (PI C-863 X, Y; SmarAct MCS Theta). "
+        "Parameters (--ros-args -p name:=value or --params-file): "
+        + ", ".join(f"{k} [{v[0]!r}]" for k, v in PARAMETERS.items()),
+    )
+    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    try:
+        node = DriverNode()
+    except ParameterError as exc:
+        print(f"{NODE_NAME}: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executor = MultiThreadedExecutor(num_threads=6)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
