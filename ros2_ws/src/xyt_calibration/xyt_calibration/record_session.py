@@ -12,6 +12,10 @@ The subscription callbacks only stamp a message with the node's clock and queue
 it; a writer thread writes the bag. The queue is bounded (by count, and by bytes
 for image topics): when the writer cannot keep up, new images are dropped, and
 counted, rather than stalling the executor or growing memory without limit.
+Messages lost before they reach the recorder (best-effort images under load, a
+subscription history overwritten before the executor took it) are counted as
+"lost in transport" from gaps in the publisher's sequence numbers and from the
+middleware's message-lost events.
 
 Embedding in a node (the calibration node records its sequences)::
 
@@ -32,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import functools
 import signal
 import sys
 import threading
@@ -44,6 +49,7 @@ from typing import Any
 
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -88,7 +94,8 @@ class TopicStats:
 
     received: int = 0
     written: int = 0
-    dropped: int = 0
+    dropped: int = 0  # the writer could not keep up: not written
+    lost: int = 0  # lost in the middleware before reaching the recorder (message_lost event)
     trimmed: int = 0  # written after cutting trailing bytes beyond the message
     invalid: int = 0  # not decodable as the topic's type: not written
     bytes: int = 0
@@ -103,6 +110,7 @@ class RecordingReport:
     seconds: float
     topics: dict[str, TopicStats] = field(default_factory=dict)
     error: str = ""
+    notes: tuple[str, ...] = ()  # e.g. a publisher whose QoS the subscription cannot match
 
     @property
     def written(self) -> int:
@@ -110,8 +118,8 @@ class RecordingReport:
 
     @property
     def dropped(self) -> int:
-        """Messages lost because the writer could not keep up (plus invalid ones)."""
-        return sum(s.dropped + s.invalid for s in self.topics.values())
+        """Messages not recorded: writer behind, middleware losses, invalid bytes."""
+        return sum(s.dropped + s.lost + s.invalid for s in self.topics.values())
 
     @property
     def bytes(self) -> int:
@@ -131,13 +139,14 @@ class RecordingReport:
         for topic, s in self.topics.items():
             extra = "".join(
                 f", {n} {label}"
-                for n, label in ((s.dropped, "dropped"), (s.trimmed, "trimmed"),
-                                 (s.invalid, "invalid"))
+                for n, label in ((s.dropped, "dropped"), (s.lost, "lost in transport"),
+                                 (s.trimmed, "trimmed"), (s.invalid, "invalid"))
                 if n
             )  # fmt: skip
             lines.append(f"  {topic}: {s.written}/{s.received} written{extra}")
         if self.dropped:
             lines.append(f"WARNING: {self.dropped} messages were not recorded (see above)")
+        lines += [f"WARNING: {note}" for note in self.notes]
         if self.error:
             lines.append(f"ERROR: {self.error}")
         return "\n".join(lines)
@@ -171,6 +180,9 @@ class _Topic:
         self.type_hash = ""
         self.declared = False
         self.store: Typestore | None = None
+        self.last_seq: int | None = None
+        self.lost_gaps = 0
+        self.lost_events = 0
 
 
 class SessionRecorder:
@@ -227,6 +239,7 @@ class SessionRecorder:
         self._started = 0.0
         self._stopped = 0.0
         self._error = ""
+        self._notes: list[str] = []
         self._report: RecordingReport | None = None
 
     # -- lifecycle ---------------------------------------------------------------------
@@ -338,6 +351,7 @@ class SessionRecorder:
             seconds=max(0.0, end - self._started) if self._started else 0.0,
             topics={name: TopicStats(**vars(t.stats)) for name, t in self._topics.items()},
             error=self._error,
+            notes=tuple(self._notes),
         )
 
     @property
@@ -374,23 +388,63 @@ class SessionRecorder:
                 self._error = str(exc)
                 continue
             qos = _subscription_qos(self.node, t.name, self.depth)
-            t.subscription = self.node.create_subscription(
-                cls,
-                t.name,
-                lambda data, topic=t: self._on_message(topic, data),
-                qos,
-                callback_group=self._group,
-                raw=True,
-            )
+            t.subscription = self._create_subscription(cls, t, qos)
         if self._timer is not None and all(t.subscription for t in self._topics.values()):
             self._timer.cancel()
 
-    def _on_message(self, topic: _Topic, data: bytes) -> None:
+    def _create_subscription(self, cls: type, t: _Topic, qos: QoSProfile) -> Any:
+        def lost(info: Any, topic: _Topic = t) -> None:
+            topic.lost_events += int(info.total_count_change)
+            topic.stats.lost = max(topic.lost_events, topic.lost_gaps)
+
+        def incompatible(info: Any, topic: _Topic = t) -> None:
+            note = (
+                f"{topic.name}: a publisher's QoS is incompatible with the recorder's "
+                f"subscription (policy {info.last_policy_kind}); its messages are not recorded"
+            )
+            if note not in self._notes:
+                self._notes.append(note)
+                self.node.get_logger().warning(note)
+
+        def create(events: SubscriptionEventCallbacks) -> Any:
+            return self.node.create_subscription(
+                cls,
+                t.name,
+                functools.partial(self._on_message, t),  # (data, message info)
+                qos,
+                callback_group=self._group,
+                event_callbacks=events,
+                raw=True,
+            )
+
+        try:
+            return create(
+                SubscriptionEventCallbacks(message_lost=lost, incompatible_qos=incompatible)
+            )
+        except UnsupportedEventTypeError:  # an rmw without message_lost events
+            return create(SubscriptionEventCallbacks(incompatible_qos=incompatible))
+
+    def _on_message(self, topic: _Topic, data: bytes, info: Mapping[str, Any]) -> None:
         if not self._accepting:
             return
         stamp = self.node.get_clock().now().nanoseconds
         stats = topic.stats
         stats.received += 1
+        # A gap in the publisher's sequence numbers is a message lost in transport
+        # (also one overwritten in the subscription's history before it was taken).
+        # Only with one publisher: the numbers of several publishers interleave.
+        seq = info.get("publication_sequence_number")
+        if seq is not None:
+            last, topic.last_seq = topic.last_seq, int(seq)
+            sub = topic.subscription
+            if last is not None and seq > last + 1 and sub is not None:
+                try:
+                    single = sub.get_publisher_count() == 1
+                except Exception:  # noqa: BLE001 - destroyed meanwhile
+                    single = False
+                if single:
+                    topic.lost_gaps += int(seq) - last - 1
+                    stats.lost = max(topic.lost_events, topic.lost_gaps)
         if topic.offers is None:  # what ros2 bag record stores: the publishers' offers
             try:
                 topic.offers, topic.type_hash = offered_qos_profiles(self.node, topic.name)
