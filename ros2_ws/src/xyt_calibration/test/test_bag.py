@@ -615,3 +615,23 @@ def test_invalid_cdr_names_topic_and_type(tmp_path):
         w.write_raw("/xyt/joint_states", b"\x00\x01\x00\x00\xff\xff", 1)
     with BagReader(path) as reader, pytest.raises(bag.BagDecodeError, match="JointState.*joint"):
         list(reader.messages())
+
+
+def test_a_type_recorded_with_another_definition_decodes_with_the_bags(tmp_path):
+    """A bag from an older xyt_interfaces (different fields, so a different type hash)."""
+    from rosbags.typesys import get_types_from_msg
+
+    old_def = "float64 u\nfloat64 v\nbool found\n"
+    old = get_typestore(Stores.ROS2_JAZZY)
+    old.register(get_types_from_msg(old_def, "xyt_interfaces/msg/Centroid"))
+    path = tmp_path / "old"
+    with Writer(path, version=9, storage_plugin=Plugin.MCAP) as w:
+        conn = w.add_connection("/xyt/centroid", "xyt_interfaces/msg/Centroid", typestore=old)
+        msg = old.types["xyt_interfaces/msg/Centroid"](u=1.5, v=2.5, found=True)
+        w.write(conn, 1, old.serialize_cdr(msg, "xyt_interfaces/msg/Centroid"))
+    assert old.hash_rihs01("xyt_interfaces/msg/Centroid") != TS.hash_rihs01(
+        "xyt_interfaces/msg/Centroid"
+    )
+    with BagReader(path) as reader:
+        (m,) = list(reader.messages())
+    assert (m.message.u, m.message.v, m.message.found) == (1.5, 2.5, True)

@@ -259,3 +259,37 @@ def test_record_session_executable(ros, tmp_path):
     assert "exists already" in again.output()
     again.stop()
     assert sorted((p.name, p.stat().st_size) for p in path.iterdir()) == before
+
+
+def test_definition_from_a_python_class_matches_the_typestore():
+    from rosbags.typesys.store import Typestore
+    from xyt_calibration.bag import _types_from_definition
+    from xyt_calibration.bag_ros import definition_from_class
+
+    store = session_typestore()
+    cases = [
+        (Image, "sensor_msgs/msg/Image"),
+        (Calibration, "xyt_interfaces/msg/Calibration"),
+        (DiagnosticArray, "diagnostic_msgs/msg/DiagnosticArray"),
+    ]
+    for cls, name in cases:
+        own = Typestore()
+        own.register(_types_from_definition(definition_from_class(cls), name))
+        assert own.fielddefs[name][1] == store.fielddefs[name][1], name
+        assert own.hash_rihs01(name) == store.hash_rihs01(name), name
+
+
+def test_records_a_topic_found_on_the_graph(ros, recorder_node, tmp_path):
+    from std_msgs.msg import String
+
+    rec = SessionRecorder(recorder_node, tmp_path / "b", topics=["/chatter"]).start()
+    assert rec.topics == {"/chatter": ""}  # not a session topic: type not known yet
+    pub = ros.node.create_publisher(String, "/chatter", RELIABLE)
+    wait_for(lambda: pub.get_subscription_count() > 0, 20, "recorder found /chatter")
+    assert rec.topics == {"/chatter": "std_msgs/msg/String"}
+    pub.publish(String(data="hello"))
+    wait_for(lambda: rec.report().topics["/chatter"].written == 1, 20, "recorded")
+    rec.stop()
+    with BagReader(tmp_path / "b") as reader:
+        (m,) = list(reader.messages())
+    assert m.msgtype == "std_msgs/msg/String" and m.message.data == "hello"
