@@ -134,11 +134,14 @@ class GcsConnection:
     def query(self, address: int | None, command: str) -> list[str]:
         """Send a query and return its reply lines (prefix and separators removed)."""
         with self.link.transaction(self.resync_timeout + 2 * self.link.timeout + 1.0):
+            out_of_step = self.link.needs_resync
             try:
                 return self._exchange(address, command, command)
             except LinkTruncated:
                 raise
             except LinkTimeout as exc:
+                if out_of_step:  # the link was already failing: no second, slow diagnosis
+                    raise
                 # The controller answers a query it rejects with silence: ask why.
                 code, late = self._diagnose_timeout(address, command)
                 if code:

@@ -180,11 +180,14 @@ class McsConnection:
         self, command: str, reply: str, channel: int | None, *, as_text: bool = False
     ) -> list[int] | str:
         with self.link.transaction(self.resync_timeout + 2 * self.link.timeout + 1.0):
+            out_of_step = self.link.needs_resync
             try:
                 return self._exchange(command, reply, channel, as_text=as_text)
             except LinkTruncated:
                 raise
             except LinkTimeout as exc:
+                if out_of_step:  # the link was already failing: no second, slow diagnosis
+                    raise
                 try:  # tell a reply that never comes from one that comes late
                     late = self._resync(command)
                 except LinkError:
