@@ -132,7 +132,7 @@ def test_moves_are_refused_until_referenced(backend):
         ("pi_x", "no_reply", {}, "no reply"),
         ("pi_y", "garbled", {}, "garbled reply"),
         ("mcs", "truncated", {}, "truncated reply"),
-        ("pi_x", "delay", {"seconds": 1.0}, "slow reply"),
+        ("pi_x", "delay", {"seconds": 0.7}, "slow reply"),
     ],
 )
 def test_reply_fault_during_a_move_aborts_cleanly(backend, target, kind, options, words):

@@ -73,8 +73,13 @@ class DriverConfig:
         return self.values[f"{joint}_address"] or None
 
     def resync_timeout(self) -> float:
-        """How long a client waits for a late reply while resynchronising."""
-        return max(0.5, 4 * self.values["command_timeout"])
+        """How long a client waits for a late reply while resynchronising.
+
+        It bounds how long one silent controller holds up the sampling of all
+        joints, and a reply later than command_timeout + this is "no reply"
+        rather than "slow reply".
+        """
+        return max(0.5, 2.5 * self.values["command_timeout"])
 
     @classmethod
     def from_parameters(cls, given: dict[str, Any]) -> DriverConfig:

@@ -99,10 +99,14 @@ class DriverNode(Node):
         self.stage.connect_due()  # "configure": open the ports before offering the interface
 
         io_group = MutuallyExclusiveCallbackGroup()  # serial polling: one cycle at a time
+        connect_group = MutuallyExclusiveCallbackGroup()  # retries never hold up the polling
         group = ReentrantCallbackGroup()
         self._joint_pub = self.create_publisher(JointState, "/xyt/joint_states", 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0 / self.config["publish_rate"], self._poll, callback_group=io_group)
+        self.create_timer(
+            min(0.1, self.config["reconnect_period"]), self._reconnect, callback_group=connect_group
+        )
         self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
         ActionServer(
             self,
@@ -146,8 +150,13 @@ class DriverNode(Node):
         except Exception:  # noqa: BLE001 - a bug in one cycle must not stop the driver
             self.get_logger().error(f"poll cycle failed:\n{traceback.format_exc()}")
 
+    def _reconnect(self) -> None:
+        try:
+            self.stage.connect_due()
+        except Exception:  # noqa: BLE001 - a bug in one attempt must not stop the driver
+            self.get_logger().error(f"reconnect attempt failed:\n{traceback.format_exc()}")
+
     def _poll_once(self) -> None:
-        self.stage.connect_due()
         goal = self._goal
         sample = self.stage.sample(with_status=goal is not None)
         if goal is not None and sample.faults and goal.fault is None:
