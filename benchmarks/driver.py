@@ -15,6 +15,8 @@ faults through the emulators' control socket. Emulated M-111.1DG at 1.5 mm/s.
   figure (cancel callback → stop commands acknowledged by the controllers).
 * reconnect_s: the port comes back (reconnect sent to the emulator) → the node
   operational again (controller_info connected and joint states with the joint).
+* silent_controller_stall_s: Θ stops answering for good: the longest gap in
+  the joint states (of X and Y) until the node drops the silent port.
 * faults: for each injectable fault, "recovered" when the goal it hit ended in
   an abort naming the fault and the next move succeeded; otherwise what happened.
 
@@ -175,11 +177,24 @@ def measure_reconnect(bench: Bench) -> float:
     return time.time() - back
 
 
+def measure_silent_stall(bench: Bench) -> float:
+    """Θ stops answering for good: the longest gap in the joint states until it is dropped."""
+    first = len(bench.arrivals)
+    bench.inject("mcs", "no_reply", count=-1)
+    wait_for(lambda: not bench.info().connected[2], 30, "the silent controller dropped")
+    for _ in range(5):
+        bench.latest()
+    stamps = [stamp(m) for _, m in bench.arrivals[first:]]
+    bench.control_op("clear", "mcs")
+    wait_for(lambda: all(bench.info().connected), 30, "Theta back")
+    return max(b - a for a, b in zip(stamps, stamps[1:], strict=False))
+
+
 FAULTS = {
     "no_reply": ("pi_x", {}, "no reply", "during"),
     "garbled": ("pi_y", {}, "garbled reply", "during"),
     "truncated": ("mcs", {}, "truncated reply", "during"),
-    "delay": ("pi_x", {"seconds": 1.0}, "slow reply", "during"),
+    "delay": ("pi_x", {"seconds": 0.7}, "slow reply", "during"),
     "error": ("pi_x", {"code": 1024}, "motion error", "before"),
     "stuck": ("mcs", {"count": -1}, "timeout", "before"),
     "disconnect": ("pi_y", {"seconds": 1.0}, "disconnected", "during"),
@@ -252,6 +267,8 @@ def main() -> int:
         )
         reconnect = measure_reconnect(bench)
         print(f"port back -> node operational: {reconnect:.2f} s")
+        stall = measure_silent_stall(bench)
+        print(f"a controller falls silent: joint states of the others stall {stall:.2f} s at most")
         faults = {}
         for kind in FAULTS:
             faults[kind] = try_fault(bench, kind)
@@ -273,6 +290,7 @@ def main() -> int:
                 "cancel_stop_ms": round(cancel_seen, 1),
                 "cancel_stop_command_ms": round(cancel_node, 1),
                 "reconnect_s": round(reconnect, 3),
+                "silent_controller_stall_s": round(stall, 2),
                 "faults": faults,
                 "node_alive": alive,
             }
