@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from xyt_driver.axes import (
+    Axis,
     AxisDisconnected,
     AxisError,
     AxisProtocolError,
@@ -56,7 +57,7 @@ class Joint:
 
     key: str  # x, y or theta
     name: str  # stage_x_joint, …
-    axis: LinearAxis | RotaryAxis
+    axis: Axis
     where: str  # "address 1", "channel 0", … (for people)
     configured_limits: tuple[float, float]
     tolerance: float
@@ -144,7 +145,7 @@ class Stage:
         self.ports = list(ports.values())
         self._last: tuple[list[float | None], list[float | None]] | None = None
 
-    def _joint(self, key: str, name: str, axis: LinearAxis | RotaryAxis, where: str) -> Joint:
+    def _joint(self, key: str, name: str, axis: Axis, where: str) -> Joint:
         c = self.config
         return Joint(
             key=key,

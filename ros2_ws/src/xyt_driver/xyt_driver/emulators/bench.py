@@ -175,6 +175,7 @@ class ControllerBench:
             info = self.describe()
             for target in TARGETS:
                 info[target]["connected"] = self.port(target).connected
+                info[target]["disconnects"] = self.port(target).disconnects
                 info[target]["faults"] = self._faults[target].describe()
             return info
         raise ValueError(f"unknown op {op!r}; known: inject, clear, reconnect, status")
