@@ -1,0 +1,526 @@
+"""The main job: calibrate and validate the simulated micropositioner, end to end.
+
+Brings up the simulated graph (sim_stage, sim_camera, vision_node, calibration_node)
+as processes and runs, through the calibration node's actions: scale factor
+(eq. 7) -> self-calibration (II-B) -> classical calibration (II-C) -> ISO 9283
+validation of both models (IV-B). Prints the identified parameters beside the
+simulator's truth and the paper's values, AP / RP beside the paper's figures,
+and the path of a report folder that gathers every step.
+
+Note on the truth of u0, v0: the simulated encoders read the motor side of the
+stages, which leads the platform by half the backlash in the direction of
+motion. Every sequence approaches its poses moving +X, +Y, so the readings are
+offset by a constant (b/2, b/2); the self-calibration's fixed point absorbs it,
+the classical calibration's image offset w0 too. The "encoder frame" truth of
+u0, v0 printed beside the simulator's accounts for it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Paper figures (Tables II, III; §III-A; Figs. 11, 12) for the printed tables.
+PAPER = {
+    "self": {"gamma": -0.0096, "length": 86.9e-6, "tau": 4.310},
+    "classical": {
+        "gamma": -0.006,
+        "length": 17.027e-6,
+        "tau": 2.530,
+        "zeta": -0.025,
+        "u0": 841.093,
+        "v0": 157.548,
+    },
+    "scale": 0.9379e-6,
+    "AP_um": {"self": 3.0, "classical": 5.0},
+    "RP_um": {"self": 0.8, "classical": 0.5},
+}
+TRUTH_PARAMETERS = {
+    "sim_stage": {
+        "true_gamma": "gamma",
+        "true_length": "length",
+        "true_tau": "tau",
+        "backlash": "backlash",
+    },  # fmt: skip
+    "sim_camera": {
+        "scale": "scale",
+        "zeta": "zeta",
+        "u0": "u0",
+        "v0": "v0",
+        "frame_rate": "frame_rate",
+    },  # fmt: skip
+}
+
+
+@dataclass
+class StepOutcome:
+    """One action of the run, as seen from outside the node."""
+
+    kind: str
+    status: int
+    result: Any
+    wall_s: float
+    sim_s: float  # whole goal, simulated clock
+    collect_sim_s: float  # until identification started (= sim_s when none)
+    frames: int  # centroids published during the goal
+    measurements: int  # Measurement messages published during the goal
+
+    @property
+    def ok(self) -> bool:
+        from action_msgs.msg import GoalStatus
+
+        return self.status == GoalStatus.STATUS_SUCCEEDED
+
+
+@dataclass
+class GraphObserver:
+    """Counts centroids and measurements and tracks the simulated clock."""
+
+    node: Any
+    centroids: int = 0
+    measurements: int = 0
+    identify_started: float | None = None
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def __post_init__(self) -> None:
+        from xyt_interfaces.msg import Centroid, Measurement
+
+        self.node.create_subscription(Centroid, "/xyt/centroid", self._on_centroid, 50)
+        self.node.create_subscription(
+            Measurement, "/xyt_calibration/measurements", self._on_measurement, 200
+        )
+
+    def _on_centroid(self, _msg: Any) -> None:
+        with self._lock:
+            self.centroids += 1
+
+    def _on_measurement(self, _msg: Any) -> None:
+        with self._lock:
+            self.measurements += 1
+
+    def sim_now(self) -> float:
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def counts(self) -> tuple[int, int]:
+        with self._lock:
+            return self.centroids, self.measurements
+
+
+def run_step(
+    client: Any,
+    observer: GraphObserver,
+    kind: str,
+    fields: dict[str, Any],
+    on_feedback: Callable[[Any], None] | None = None,
+    timeout: float | None = None,
+) -> StepOutcome:
+    """Send one goal; measure it on the simulated clock and count frames and samples."""
+    marks: dict[str, float] = {}
+
+    def feedback(fb: Any) -> None:
+        if getattr(fb, "stage", "") == "identify" and "identify" not in marks:
+            marks["identify"] = observer.sim_now()
+        if on_feedback is not None:
+            on_feedback(fb)
+
+    c0, m0 = observer.counts()
+    t0, s0 = time.monotonic(), observer.sim_now()
+    status, result = client.run(kind, client.goal(kind, **fields), feedback, timeout)
+    s1 = observer.sim_now()
+    c1, m1 = observer.counts()
+    return StepOutcome(
+        kind,
+        status,
+        result,
+        time.monotonic() - t0,
+        s1 - s0,
+        marks.get("identify", s1) - s0,
+        c1 - c0,
+        m1 - m0,
+    )
+
+
+def read_truth(node: Any, timeout: float = 10.0) -> dict[str, float]:
+    """The simulator's true parameters, from the sim_stage and sim_camera ROS parameters."""
+    from rcl_interfaces.srv import GetParameters
+
+    truth: dict[str, float] = {}
+    for owner, names in TRUTH_PARAMETERS.items():
+        client = node.create_client(GetParameters, f"/{owner}/get_parameters")
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise RuntimeError(f"/{owner}/get_parameters not available")
+            done = threading.Event()
+            future = client.call_async(GetParameters.Request(names=list(names)))
+            future.add_done_callback(lambda _f, done=done: done.set())
+            if not done.wait(timeout):
+                raise RuntimeError(f"/{owner}/get_parameters did not answer")
+            for name, value in zip(names, future.result().values, strict=True):
+                truth[names[name]] = float(value.double_value)
+        finally:
+            node.destroy_client(client)
+    return truth
+
+
+def encoder_frame_truth(truth: dict[str, float]) -> dict[str, float]:
+    """u0, v0 of the model the encoders see: readings lead the platform by (b/2, b/2)."""
+    from xyt_calibration.kinematics import image_rotation
+
+    half = 0.5 * truth.get("backlash", 0.0)
+    # w = (1/lambda) R (p_reading - (b/2, b/2)) + w0  =>  w0_enc = w0 - (1/lambda) R (b/2, b/2)
+    shift = image_rotation(truth["zeta"]) @ np.array([half, half]) / truth["scale"]
+    out = dict(truth)
+    out["u0"] = truth["u0"] - float(shift[0])
+    out["v0"] = truth["v0"] - float(shift[1])
+    return out
+
+
+# -- tables ------------------------------------------------------------------------------------
+
+
+_UNITS = {
+    "gamma": ("deg", math.degrees(1.0), 4),
+    "length": ("µm", 1e6, 3),
+    "tau": ("deg", math.degrees(1.0), 3),
+    "zeta": ("deg", math.degrees(1.0), 4),
+    "u0": ("px", 1.0, 3),
+    "v0": ("px", 1.0, 3),
+    "scale": ("µm/px", 1e6, 5),
+}
+
+
+def parameter_rows(
+    method: str, msg: Any, truth: dict[str, float], encoder: dict[str, float]
+) -> list[list[str]]:
+    """Rows: parameter, identified ± σ, truth, error/σ (encoder-frame truth), paper."""
+    rows = []
+    for i, name in enumerate(msg.parameter_names):
+        unit, f, d = _UNITS[name]
+        value, sigma = getattr(msg, name), msg.std_dev[i]
+        true = truth.get(name, math.nan)
+        z = (value - true) / sigma if sigma > 0 else math.nan
+        z_enc = (value - encoder.get(name, true)) / sigma if sigma > 0 else math.nan
+        paper = PAPER[method].get(name, math.nan)
+        ztext = f"{z:+.2f}"
+        if name in ("u0", "v0"):
+            ztext += f" ({z_enc:+.2f} enc.)"
+        rows.append(
+            [
+                f"{name} [{unit}]",
+                f"{value * f:.{d}f} ± {sigma * f:.{d}f}",
+                f"{true * f:.{d}f}",
+                ztext,
+                f"{paper * f:.{d}f}",
+            ]
+        )
+    return rows
+
+
+def format_table(header: list[str], rows: list[list[str]]) -> str:
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
+    line = "  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))
+    out = [line, "  ".join("-" * w for w in widths)]
+    out += ["  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    return "\n".join(out)
+
+
+# -- the combined report -------------------------------------------------------------------------
+
+
+def combined_report(root: Path, truth: dict[str, float], steps: dict[str, StepOutcome]) -> Path:
+    """One report folder gathering every step (datasets, calibrations, plots, summary)."""
+    from xyt_calibration.calibration_node import calibration_from_msg
+    from xyt_calibration.dataset import read_dataset
+    from xyt_calibration.iso9283 import iso9283_summary
+    from xyt_calibration.kinematics import ScaleFactor
+    from xyt_calibration.report import RunReport, ValidationSummary
+
+    report = RunReport(root, "demo", truth={k: v for k, v in truth.items() if k in _UNITS})
+    scale = steps.get("scale")
+    if scale is not None and scale.ok:
+        r = scale.result
+        report.add_dataset(r.dataset_path)
+        sides = max(r.measurements - 1, 0)  # increments between consecutive corners
+        report.add_scale(
+            ScaleFactor(
+                r.scale,
+                r.scale_std,
+                r.scale_x,
+                math.nan,
+                r.scale_y,
+                math.nan,
+                (sides + 1) // 2,
+                sides // 2,
+            ),  # fmt: skip
+            r.measurements,
+            r.dataset_path,
+        )
+    for method in ("self", "classical"):
+        step = steps.get(method)
+        if step is None or not step.ok:
+            continue
+        cal = calibration_from_msg(step.result.calibration)
+        data = read_dataset(step.result.dataset_path)
+        data = data.select(data.sequence == method)
+        if method == "classical":
+            data = data.select(data.has_centroid)
+        report.add_dataset(step.result.dataset_path)
+        report.add_calibration(cal, data.x, data.y, data.theta, data.u, data.v)
+    for model in ("self", "classical"):
+        step = steps.get(f"validate-{model}")
+        if step is None or not step.ok:
+            continue
+        r = step.result
+        commanded = np.array([(p.target_a, p.target_b) for p in r.points])
+        attained = [np.column_stack([p.attained_a, p.attained_b]) for p in r.points]
+        lam = 1.0
+        if r.frame == "image":
+            classical = steps.get("classical")
+            lam = classical.result.calibration.scale if classical else truth["scale"]
+        report.add_dataset(r.dataset_path)
+        report.add_validation(
+            ValidationSummary(model, r.frame, iso9283_summary(commanded, attained), lam)
+        )
+    notes = [
+        f"- {name}: {step.result.report_path or '—'} ({step.wall_s:.0f} s wall, "
+        f"{step.sim_s:.0f} s simulated, {step.frames} frames)"
+        for name, step in steps.items()
+    ]
+    report.add_note("steps", "Steps (each with its own report)", "\n".join(notes), order=8)
+    report.add_note(
+        "encoder",
+        "Truth of u0, v0",
+        "The encoders read the motor side, half the backlash ahead of the platform in "
+        "the direction of motion; every pose is approached moving +X, +Y, so the readings "
+        "are offset by a constant (b/2, b/2), which the classical image offset absorbs. "
+        f"Encoder-frame truth: u0 = {encoder_frame_truth(truth)['u0']:.3f} px, "
+        f"v0 = {encoder_frame_truth(truth)['v0']:.3f} px "
+        f"(backlash {truth.get('backlash', 0.0) * 1e6:.2f} µm).",
+        order=9,
+    )
+    report.write_summary()
+    return report.path
+
+
+# -- the run -------------------------------------------------------------------------------------
+
+
+@dataclass
+class DemoConfig:
+    """Sizes of the run (paper defaults) and the simulation's speed."""
+
+    time_scale: float = 4.0
+    poses: int = 72
+    theta_step_deg: float = 5.0
+    measurements: int = 1081
+    cycles: int = 30
+    scale_repetitions: int = 5
+    seed: int = 0
+    workdir: Path | None = None
+    graph_params: dict[str, dict[str, Any]] = field(default_factory=dict)
+    step_timeout: float = 3600.0
+
+
+def run_demo(
+    config: DemoConfig, say: Callable[[str], None] = print, progress: bool = True
+) -> tuple[dict[str, StepOutcome], dict[str, float], Path, Path]:
+    """Bring up the graph, run every step; returns (steps, truth, report path, workdir)."""
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from xyt_calibration.self_calib import (
+        ACTIONS,
+        CalibrationClient,
+        ProgressBar,
+        feedback_detail,
+        sim_params,
+    )
+    from xyt_calibration.sim_graph import SimGraph
+
+    workdir = config.workdir or Path(tempfile.mkdtemp(prefix="xyt-demo-"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    params = sim_params(workdir)
+    for node_name, values in config.graph_params.items():
+        params.setdefault(node_name, {}).update(values)
+    own_context = not rclpy.ok()
+    if own_context:
+        rclpy.init()
+    graph = SimGraph(time_scale=config.time_scale, params=params, log_dir=workdir / "logs")
+    steps: dict[str, StepOutcome] = {}
+    node = executor = None
+    try:
+        say(f"starting the simulated graph (time scale {config.time_scale:g}); files in {workdir}")
+        graph.start()
+        graph.wait_ready(timeout=120.0)
+        node = Node(
+            f"xyt_demo_{os.getpid()}",
+            parameter_overrides=[Parameter("use_sim_time", value=True)],
+        )
+        executor = MultiThreadedExecutor(num_threads=3)
+        executor.add_node(node)
+        threading.Thread(target=executor.spin, daemon=True).start()
+        observer = GraphObserver(node)
+        truth = read_truth(node)
+        client = CalibrationClient(node)
+        plan = [
+            ("scale", "scale", {"repetitions": config.scale_repetitions, "apply": True}),
+            (
+                "self",
+                "self",
+                {
+                    "poses": config.poses,
+                    "theta_step": math.radians(config.theta_step_deg),
+                    "seed": config.seed,
+                    "apply": True,
+                },
+            ),
+            (
+                "classical",
+                "classical",
+                {"measurements": config.measurements, "seed": config.seed, "apply": False},
+            ),
+            ("validate-self", "validate", {"model": "self", "cycles": config.cycles}),
+            ("validate-classical", "validate", {"model": "classical", "cycles": config.cycles}),
+        ]
+        for name, kind, fields in plan:
+            bar = ProgressBar(f"{name:<18}") if progress else None
+
+            def on_feedback(fb: Any, bar: ProgressBar | None = bar, kind: str = kind) -> None:
+                if bar is not None:
+                    bar.update(float(fb.progress), feedback_detail(kind, fb))
+
+            try:
+                step = run_step(client, observer, kind, fields, on_feedback, config.step_timeout)
+            finally:
+                if bar is not None:
+                    bar.close()
+            steps[name] = step
+            state = "done" if step.ok else f"FAILED: {step.result.message}"
+            say(
+                f"{ACTIONS[kind][0]:<18} {state} ({step.wall_s:.0f} s wall, "
+                f"{step.sim_s:.0f} s simulated, {step.frames} frames)"
+            )
+            if not step.ok:
+                break
+        report = combined_report(workdir / "reports", truth, steps)
+        return steps, truth, report, workdir
+    finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=2.0)
+        if node is not None:
+            node.destroy_node()
+        graph.stop()
+        if own_context and rclpy.ok():
+            rclpy.shutdown()
+
+
+def summary_lines(steps: dict[str, StepOutcome], truth: dict[str, float]) -> list[str]:
+    """The tables printed at the end: parameters vs truth and paper; AP / RP vs paper."""
+    encoder = encoder_frame_truth(truth)
+    lines = []
+    scale = steps.get("scale")
+    if scale is not None and scale.ok:
+        lines.append(
+            f"Scale factor: λ = {scale.result.scale * 1e6:.5f} ± "
+            f"{scale.result.scale_std * 1e6:.5f} µm/px (truth {truth['scale'] * 1e6:.5f}, "
+            f"paper {PAPER['scale'] * 1e6:.4f})"
+        )
+    for method in ("self", "classical"):
+        step = steps.get(method)
+        if step is None or not step.ok:
+            continue
+        msg = step.result.calibration
+        lines += [
+            "",
+            f"{'Self' if method == 'self' else 'Classical'} calibration "
+            f"({msg.measurement_count} measurements, {step.collect_sim_s:.0f} s simulated):",
+            format_table(
+                ["parameter", "identified ± σ", "truth", "error/σ", "paper"],
+                parameter_rows(method, msg, truth, encoder),
+            ),
+        ]
+    rows = []
+    for model in ("self", "classical"):
+        step = steps.get(f"validate-{model}")
+        if step is None or not step.ok:
+            continue
+        rows.append(
+            [
+                model,
+                step.result.frame,
+                f"{step.result.ap_max_m * 1e6:.3f}",
+                f"{PAPER['AP_um'][model]:g}",
+                f"{step.result.rp_max_m * 1e6:.3f}",
+                f"{PAPER['RP_um'][model]:g}",
+            ]
+        )
+    if rows:
+        lines += [
+            "",
+            "ISO 9283 validation (largest over the 5 test points):",
+            format_table(["model", "frame", "AP [µm]", "paper AP", "RP [µm]", "paper RP"], rows),
+        ]
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: `ros2 run xyt_calibration demo` (or `./run demo`)."""
+    from rclpy.utilities import remove_ros_args
+
+    raw = list(sys.argv if argv is None else argv)
+    parser = argparse.ArgumentParser(
+        prog="demo",
+        description="Calibrate and validate the simulated XYTheta micropositioner: scale "
+        "factor, self-calibration, classical calibration, ISO 9283 validation of both models.",
+    )
+    parser.add_argument("--time-scale", type=float, default=4.0, help="simulated s per real s")
+    parser.add_argument("--poses", type=int, default=72, help="self-calibration poses (72)")
+    parser.add_argument("--step-deg", type=float, default=5.0, help="Theta step [deg] (5)")
+    parser.add_argument("--measurements", type=int, default=1081, help="classical (1081)")
+    parser.add_argument("--cycles", type=int, default=30, help="ISO 9283 cycles (30)")
+    parser.add_argument("--seed", type=int, default=0, help="differential evolution seed")
+    parser.add_argument("--workdir", type=Path, help="where the store, data, reports go")
+    parser.add_argument(
+        "--quick", action="store_true", help="24 poses at 15 deg, 300 measurements, 10 cycles"
+    )
+    args = parser.parse_args(remove_ros_args(raw)[1:])
+    config = DemoConfig(
+        time_scale=args.time_scale,
+        poses=24 if args.quick else args.poses,
+        theta_step_deg=15.0 if args.quick else args.step_deg,
+        measurements=300 if args.quick else args.measurements,
+        cycles=10 if args.quick else args.cycles,
+        seed=args.seed,
+        workdir=args.workdir,
+    )
+    from xyt_calibration.self_calib import GoalFailed
+    from xyt_calibration.sim_graph import GraphError
+
+    try:
+        steps, truth, report, _ = run_demo(config)
+    except KeyboardInterrupt:
+        print("\ndemo interrupted", file=sys.stderr)
+        return 130
+    except (GraphError, GoalFailed, RuntimeError) as exc:
+        print(f"demo: {exc}", file=sys.stderr)
+        return 1
+    print("\n".join(summary_lines(steps, truth)))
+    print(f"\nReport: {report}")
+    return 0 if len(steps) == 5 and all(s.ok for s in steps.values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,454 @@
+"""self_calib: the user's command; sends the calibration node's actions and shows progress.
+
+    self_calib [self] [--poses N] [--step-deg D] ...   SelfCalibrate (the default)
+    self_calib scale [--width UM] [--height UM]        CalibrateScale (eq. 7)
+    self_calib classical [--measurements N]            ClassicalCalibrate
+    self_calib validate [--model self|classical]       Validate (ISO 9283)
+    self_calib move robot|image A B [--theta DEG]      MoveToolTip
+    self_calib --bag PATH [--method M] [--seed S]      offline re-identification of a session bag
+
+Prints a progress bar, then the identified parameters (µm, degrees, ± standard
+deviation) and where the report is. Ctrl-C cancels the running goal cleanly (the
+node stops the stages and keeps what was collected). ``--sim`` first brings up the
+simulated graph (sim_stage, sim_camera, vision_node, calibration_node) as
+processes, so the command works on a machine with nothing else running.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+SUBCOMMANDS = ("self", "scale", "classical", "validate", "move")
+ACTIONS = {
+    "scale": ("CalibrateScale", "calibrate_scale"),
+    "self": ("SelfCalibrate", "self_calibrate"),
+    "classical": ("ClassicalCalibrate", "classical_calibrate"),
+    "validate": ("Validate", "validate"),
+    "move": ("MoveToolTip", "move_tool_tip"),
+}
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_CANCELLED = 0, 1, 2, 130
+
+
+class GoalFailed(RuntimeError):
+    """A goal was refused, aborted or not answered; the message says why."""
+
+
+class CalibrationClient:
+    """Action clients of the calibration node, on a node spun by a background executor.
+
+    `run(kind, goal, feedback)` sends one goal and waits for its result; a
+    KeyboardInterrupt while waiting cancels the goal and waits for it to end.
+    """
+
+    def __init__(self, node: Any, server_timeout: float = 30.0) -> None:
+        from xyt_interfaces import action
+
+        from xyt_calibration.calibration_node import SafeActionClient
+
+        self.node = node
+        self.server_timeout = server_timeout
+        self.types = {kind: getattr(action, name) for kind, (name, _) in ACTIONS.items()}
+        self.clients = {
+            kind: SafeActionClient(node, self.types[kind], f"/xyt_calibration/{topic}")
+            for kind, (_, topic) in ACTIONS.items()
+        }
+
+    def goal(self, kind: str, **fields: Any) -> Any:
+        """A goal message of the action `kind` with the given fields."""
+        msg = self.types[kind].Goal()
+        for key, value in fields.items():
+            setattr(msg, key, value)
+        return msg
+
+    @staticmethod
+    def _wait(future: Any, timeout: float | None, what: str) -> Any:
+        done = threading.Event()
+        future.add_done_callback(lambda _f: done.set())
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not done.wait(0.1):
+            if deadline is not None and time.monotonic() > deadline:
+                raise GoalFailed(f"no {what} within {timeout:.0f} s")
+        return future.result()
+
+    def run(
+        self,
+        kind: str,
+        goal: Any,
+        feedback: Callable[[Any], None] | None = None,
+        timeout: float | None = None,
+    ) -> tuple[int, Any]:
+        """Send a goal, wait for the result: (GoalStatus code, result)."""
+        client = self.clients[kind]
+        if not client.wait_for_server(timeout_sec=self.server_timeout):
+            raise GoalFailed(
+                f"calibration node not found (no /xyt_calibration/{ACTIONS[kind][1]} within "
+                f"{self.server_timeout:.0f} s): start it, or use --sim"
+            )
+        handle = self._wait(
+            client.send_goal_async(
+                goal, feedback_callback=lambda m: feedback and feedback(m.feedback)
+            ),
+            self.server_timeout,
+            "goal response",
+        )
+        if not handle.accepted:
+            raise GoalFailed(f"{ACTIONS[kind][0]} goal rejected")
+        try:
+            response = self._wait(handle.get_result_async(), timeout, "result")
+        except KeyboardInterrupt:
+            print("\ncancelling (the stages stop, collected samples are kept) ...", file=sys.stderr)
+            handle.cancel_goal_async()
+            response = self._wait(handle.get_result_async(), 60.0, "result after cancel")
+        return response.status, response.result
+
+
+class ProgressBar:
+    """A one-line progress bar on stderr (plain lines when stderr is not a terminal)."""
+
+    def __init__(self, label: str, stream: Any = None, width: int = 30) -> None:
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.width = width
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._last_text = ""
+        self._last_time = 0.0
+
+    def update(self, fraction: float, detail: str = "") -> None:
+        fraction = min(max(fraction, 0.0), 1.0)
+        filled = int(round(fraction * self.width))
+        bar = "#" * filled + "." * (self.width - filled)
+        text = f"{self.label} [{bar}] {fraction * 100:5.1f}% {detail}"
+        if self.tty:
+            self.stream.write("\r" + text.ljust(len(self._last_text)))
+            self.stream.flush()
+        elif time.monotonic() - self._last_time > 5.0 or fraction >= 1.0:
+            self.stream.write(text + "\n")
+            self._last_time = time.monotonic()
+        self._last_text = text
+
+    def close(self) -> None:
+        if self.tty and self._last_text:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def feedback_detail(kind: str, fb: Any) -> str:
+    """What the bar shows beside the percentage for one feedback message."""
+    if kind == "self":
+        if fb.stage == "identify":
+            return f"identify, cost {fb.cost:.4g}"
+        return f"pose {fb.pose}/{fb.poses}, servo {fb.servo_iterations} it, {fb.servo_error:.2f} px"
+    if kind == "classical":
+        if fb.stage == "identify":
+            return f"identify, cost {fb.cost:.4g}"
+        return f"{fb.measurements} measurements"
+    if kind == "scale":
+        return f"{fb.measurements} corners"
+    if kind == "validate":
+        return f"point P{fb.point + 1}, cycle {fb.cycle + 1}"
+    return fb.stage
+
+
+def describe_calibration(msg: Any) -> list[str]:
+    """Lines with each identified parameter in µm / degrees / px ± σ."""
+    from xyt_calibration.report import format_parameter
+
+    lines = []
+    for i, name in enumerate(msg.parameter_names):
+        sigma = msg.std_dev[i] if i < len(msg.std_dev) else math.nan
+        lines.append("  " + format_parameter(name, getattr(msg, name), sigma))
+    if math.isfinite(msg.scale):
+        lines.append("  " + format_parameter("scale", msg.scale))
+    lines.append(
+        f"  residual RMS {msg.residual_rms_m * 1e6:.3f} µm, {msg.measurement_count} "
+        f"measurements, identifiability: {msg.identifiability}"
+    )
+    return lines
+
+
+def describe_result(kind: str, result: Any) -> list[str]:
+    """What a successful goal's result means to a person."""
+    lines: list[str] = []
+    if kind in ("self", "classical"):
+        lines.append(f"{'Self' if kind == 'self' else 'Classical'} calibration:")
+        lines += describe_calibration(result.calibration)
+    elif kind == "scale":
+        lines.append(
+            f"Scale factor: lambda = {result.scale * 1e6:.5f} ± {result.scale_std * 1e6:.5f} µm/px "
+            f"(X {result.scale_x * 1e6:.5f}, Y {result.scale_y * 1e6:.5f}) "
+            f"from {result.measurements} corners"
+        )
+    elif kind == "validate":
+        unit, f = ("µm", 1e6) if result.frame == "robot" else ("px", 1.0)
+        lines.append(f"ISO 9283 ({result.frame} frame):")
+        for i, p in enumerate(result.points):
+            lines.append(
+                f"  P{i + 1} ({p.target_a * f:.1f}, {p.target_b * f:.1f}) {unit}: "
+                f"AP {p.ap_m * 1e6:.3f} µm, RP {p.rp_m * 1e6:.3f} µm"
+            )
+        lines.append(
+            f"  largest: AP {result.ap_max_m * 1e6:.3f} µm, RP {result.rp_max_m * 1e6:.3f} µm"
+        )
+    elif kind == "move":
+        lines.append(
+            f"joints x {result.x * 1e6:.2f} µm, y {result.y * 1e6:.2f} µm, "
+            f"theta {math.degrees(result.theta):.3f} deg"
+        )
+        if result.measured:
+            lines.append(
+                f"  measured ({result.u:.2f}, {result.v:.2f}) px, "
+                f"error {result.error_m * 1e6:.3f} µm"
+            )
+    if getattr(result, "report_path", ""):
+        lines.append(f"Report: {result.report_path}")
+    if getattr(result, "dataset_path", ""):
+        lines.append(f"Dataset: {result.dataset_path}")
+    return lines
+
+
+def build_goal(client: CalibrationClient, args: argparse.Namespace) -> Any:
+    """The goal message of the subcommand's arguments (SI units)."""
+    kind = args.command
+    if kind == "self":
+        fields: dict[str, Any] = dict(
+            poses=args.poses,
+            theta_step=math.radians(args.step_deg),
+            theta_start=math.radians(args.start_deg),
+            tolerance=args.tolerance,
+            seed=args.seed,
+            apply=not args.no_apply,
+        )
+        if args.target is not None:
+            fields.update(use_target=True, target_u=args.target[0], target_v=args.target[1])
+        return client.goal("self", **fields)
+    if kind == "scale":
+        return client.goal(
+            "scale",
+            width=args.width * 1e-6,
+            height=args.height * 1e-6,
+            repetitions=args.repetitions,
+            apply=not args.no_apply,
+        )
+    if kind == "classical":
+        return client.goal(
+            "classical",
+            squares=args.squares,
+            measurements=args.measurements,
+            side=args.side * 1e-6,
+            seed=args.seed,
+            apply=not args.no_apply,
+        )
+    if kind == "validate":
+        return client.goal(
+            "validate", model=args.model, cycles=args.cycles, theta=math.radians(args.theta_deg)
+        )
+    scale = 1e-6 if args.frame == "robot" else 1.0
+    return client.goal(
+        "move",
+        frame=args.frame,
+        a=args.a * scale,
+        b=args.b * scale,
+        theta=math.radians(args.theta_deg),
+        measure=args.measure,
+    )
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command line (the subcommand defaults to `self`)."""
+    top = argparse.ArgumentParser(
+        prog="self_calib",
+        description="Calibrate the XYTheta micropositioner through a running calibration_node "
+        "(or, with --sim, on the simulated graph it starts itself). Subcommands: "
+        + ", ".join(SUBCOMMANDS)
+        + " (default: self).",
+    )
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--sim", action="store_true", help="start the simulated graph first")
+    common.add_argument(
+        "--time-scale", type=float, default=5.0, help="--sim: simulated s per real s (5)"
+    )
+    common.add_argument(
+        "--workdir", type=Path, default=None,
+        help="--sim: directory for the calibration store, datasets, reports and logs",
+    )  # fmt: skip
+    common.add_argument(
+        "--timeout", type=float, default=None, help="give up after this many seconds (wall)"
+    )
+    top.add_argument("--bag", type=Path, help="re-identify offline from a session bag (no ROS)")
+    top.add_argument("--method", choices=("self", "classical"), help="--bag: method")
+    top.add_argument("--seed", type=int, default=None, help="--bag: DE seed (default: recorded)")
+    sub = top.add_subparsers(dest="command")
+
+    s = sub.add_parser("self", parents=[common], help="self-calibration (II-B)")
+    s.add_argument("--poses", type=int, default=72, help="number of poses (72)")
+    s.add_argument("--step-deg", type=float, default=5.0, help="Theta step [deg] (5)")
+    s.add_argument("--start-deg", type=float, default=0.0, help="first Theta [deg] (0)")
+    s.add_argument("--tolerance", type=float, default=0.0, help="servo tolerance [px] (node's)")
+    s.add_argument("--target", type=float, nargs=2, metavar=("U", "V"), help="fixed point [px]")
+    s.add_argument("--seed", type=int, default=0, help="differential evolution seed (0)")
+    s.add_argument("--no-apply", action="store_true", help="do not make the result active")
+
+    c = sub.add_parser("scale", parents=[common], help="scale factor lambda (eq. 7)")
+    c.add_argument("--width", type=float, default=0.0, help="rectangle along X [um] (node's)")
+    c.add_argument("--height", type=float, default=0.0, help="rectangle along Y [um] (node's)")
+    c.add_argument("--repetitions", type=int, default=5, help="times around (5)")
+    c.add_argument("--no-apply", action="store_true", help="do not make lambda active")
+
+    k = sub.add_parser("classical", parents=[common], help="classical calibration (II-C)")
+    k.add_argument("--measurements", type=int, default=1081, help="measurements (1081)")
+    k.add_argument("--squares", type=int, default=5, help="squares (5)")
+    k.add_argument("--side", type=float, default=0.0, help="largest square side [um] (300)")
+    k.add_argument("--seed", type=int, default=0, help="differential evolution seed (0)")
+    k.add_argument("--no-apply", action="store_true", help="do not make the result active")
+
+    v = sub.add_parser("validate", parents=[common], help="ISO 9283 validation (IV-B)")
+    v.add_argument("--model", choices=("self", "classical", ""), default="", help="model")
+    v.add_argument("--cycles", type=int, default=30, help="cycles (30)")
+    v.add_argument("--theta-deg", type=float, default=0.0, help="Theta for every point [deg]")
+
+    m = sub.add_parser("move", parents=[common], help="move the tool tip (inverse kinematics)")
+    m.add_argument("frame", choices=("robot", "image"))
+    m.add_argument("a", type=float, help="x [um] (robot) or u [px] (image)")
+    m.add_argument("b", type=float, help="y [um] (robot) or v [px] (image)")
+    m.add_argument("--theta-deg", type=float, default=0.0, help="Theta [deg]")
+    m.add_argument("--measure", action="store_true", help="measure the attained position")
+    return top
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    """Parse, inserting the default subcommand `self` when none is given."""
+    p = parser()
+    rest = list(argv)
+    if "--bag" in rest or any(a.startswith("--bag=") for a in rest):
+        return p.parse_args(rest)
+    if not any(a in SUBCOMMANDS for a in rest) and not ({"-h", "--help"} & set(rest)):
+        rest = ["self", *rest]
+    return p.parse_args(rest)
+
+
+def offline_bag(args: argparse.Namespace) -> int:
+    """--bag: re-identify from a recorded session, print the parameters (no ROS)."""
+    from xyt_calibration.bag import BagError
+    from xyt_calibration.bag_dataset import reidentify_from_bag
+    from xyt_calibration.dataset import DatasetError
+    from xyt_calibration.report import format_parameter
+
+    try:
+        result = reidentify_from_bag(args.bag, args.seed, method=args.method)
+    except (BagError, DatasetError, ValueError, OSError) as exc:
+        print(f"self_calib: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    print(f"{result.method} calibration re-identified from {args.bag} (seed {result.seed}):")
+    for name, value, sigma in zip(result.names, result.values, result.std_dev, strict=True):
+        print("  " + format_parameter(name, float(value), float(sigma)))
+    print(
+        f"  residual RMS {result.residual_rms_m * 1e6:.3f} µm, {result.n_measurements} "
+        f"measurements, identifiability: {result.identifiability}"
+    )
+    return EXIT_OK
+
+
+def sim_params(workdir: Path) -> dict[str, dict[str, Any]]:
+    """Calibration node parameters that keep a --sim run's files in `workdir`."""
+    return {
+        "calibration_node": {
+            "store_dir": str(workdir / "calibration"),
+            "data_dir": str(workdir / "sessions"),
+            "report_dir": str(workdir / "reports"),
+        }
+    }
+
+
+def run_goal(client: CalibrationClient, kind: str, goal: Any, timeout: float | None) -> int:
+    """Send one goal with a progress bar; print the outcome; return the exit code."""
+    from action_msgs.msg import GoalStatus
+
+    bar = ProgressBar(ACTIONS[kind][0])
+
+    def on_feedback(fb: Any) -> None:
+        bar.update(float(getattr(fb, "progress", 0.0)), feedback_detail(kind, fb))
+
+    try:
+        status, result = client.run(kind, goal, on_feedback, timeout)
+    finally:
+        bar.close()
+    if status == GoalStatus.STATUS_SUCCEEDED:
+        print("\n".join(describe_result(kind, result)))
+        return EXIT_OK
+    if status == GoalStatus.STATUS_CANCELED:
+        print(f"cancelled: {result.message}", file=sys.stderr)
+        if getattr(result, "dataset_path", ""):
+            print(f"Dataset (partial): {result.dataset_path}")
+        return EXIT_CANCELLED
+    print(f"{ACTIONS[kind][0]} failed: {result.message}", file=sys.stderr)
+    if getattr(result, "dataset_path", ""):
+        print(f"Dataset (partial): {result.dataset_path}")
+    return EXIT_FAILED
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of `ros2 run xyt_calibration self_calib`."""
+    import rclpy
+    from rclpy.utilities import remove_ros_args
+
+    raw = list(sys.argv if argv is None else argv)
+    args = parse(remove_ros_args(raw)[1:])
+    if args.bag is not None:
+        return offline_bag(args)
+    graph = None
+    rclpy.init(args=raw)
+    executor = spinner = node = None
+    try:
+        if args.sim:
+            from xyt_calibration.sim_graph import GraphError, SimGraph
+
+            workdir = args.workdir or Path(tempfile.mkdtemp(prefix="xyt-self-calib-"))
+            workdir.mkdir(parents=True, exist_ok=True)
+            print(f"starting the simulated graph (time scale {args.time_scale:g}) in {workdir}")
+            graph = SimGraph(
+                time_scale=args.time_scale, params=sim_params(workdir), log_dir=workdir / "logs"
+            )
+            try:
+                graph.start()
+                graph.wait_ready(timeout=90.0)
+            except GraphError as exc:
+                print(f"self_calib: {exc}", file=sys.stderr)
+                return EXIT_FAILED
+        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.node import Node
+
+        node = Node(f"self_calib_{os.getpid()}")
+        executor = MultiThreadedExecutor(num_threads=2)
+        executor.add_node(node)
+        spinner = threading.Thread(target=executor.spin, daemon=True)
+        spinner.start()
+        client = CalibrationClient(node)
+        goal = build_goal(client, args)
+        return run_goal(client, args.command, goal, args.timeout)
+    except GoalFailed as exc:
+        print(f"self_calib: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        return EXIT_CANCELLED
+    finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=2.0)
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+        if graph is not None:
+            graph.stop()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
