@@ -276,11 +276,13 @@ def main() -> int:
         alive = node.returncode is None
         print(f"driver_node still running: {alive}")
     finally:
-        if ros is not None:
-            ros.close()
-        if node is not None:
-            node.stop()
-        emulators.stop()
+        try:
+            if ros is not None:
+                ros.close()
+            if node is not None:
+                node.stop()
+        finally:
+            emulators.stop()
     print(
         json.dumps(
             {

@@ -87,12 +87,15 @@ def backend():
         assert res.status == GoalStatus.STATUS_SUCCEEDED, res.result.message
         yield driver
     finally:
-        if ros is not None:
-            ros.close()
-        if node is not None:
-            code = node.stop()
-            assert code == 0, node.output()[-3000:]
-        emulators.stop()
+        code = None
+        try:
+            if ros is not None:
+                ros.close()
+            if node is not None:
+                code = node.stop()
+        finally:
+            emulators.stop()
+        assert code in (None, 0), node.output()[-3000:]
 
 
 # -- driver only --------------------------------------------------------------------------

@@ -41,5 +41,7 @@ def backend():
         latest(sim)
         yield sim
     finally:
-        ros.close()
-        node.stop()
+        try:
+            ros.close()
+        finally:
+            node.stop()
