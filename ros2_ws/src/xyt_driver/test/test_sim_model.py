@@ -86,3 +86,12 @@ def test_thermal_drift_moves_the_tool_tip():
     np.testing.assert_allclose(
         stage.tool_tip(100.0) - stage.tool_tip(0.0), (100e-9, 0.0), atol=1e-15
     )
+
+
+def test_state_queries_at_any_time_never_fail():
+    stage = SimulatedStage(noise=NO_NOISE, settle_s=0.0)
+    stage.move_to((0.0, 0.0, 0.0), 5.0)  # a zero-length move
+    stage.move_to((1e-4, 0.0, 0.0), 6.0)
+    for t in (4.0, 5.0, 5.5, 6.0, 6.05, 7.0):  # including before the last move started
+        assert np.all(np.isfinite(stage.joint_velocities(t)))
+        assert np.all(np.isfinite(stage.joint_readings(t)))

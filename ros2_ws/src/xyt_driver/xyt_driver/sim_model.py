@@ -182,7 +182,7 @@ class SimulatedStage:
         """Joint velocities at time t (unit/s)."""
         out = np.zeros(3)
         for i, axis in enumerate(self._axes):
-            if axis.moving(t) and math.isfinite(axis.end_time):
+            if axis.start_time <= t < axis.end_time < math.inf:
                 out[i] = (axis.encoder_target - axis.encoder_start) / (
                     axis.end_time - axis.start_time
                 )

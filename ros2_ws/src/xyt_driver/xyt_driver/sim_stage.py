@@ -256,10 +256,10 @@ class SimStage(Node):
 
     # -- periodic ---------------------------------------------------------------
     def _tick(self) -> None:
-        t = self.now_s()
-        if self.clock_pub is not None:
-            self.clock_pub.publish(ClockMsg(clock=self._stamp(t)))
         with self._lock:
+            t = self.now_s()
+            if self.clock_pub is not None:
+                self.clock_pub.publish(ClockMsg(clock=self._stamp(t)))
             tip = self.stage.tool_tip(t)
             if t - self._last_js >= 1.0 / self.p["publish_rate"] - 1e-9:
                 self._last_js = t
