@@ -22,7 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
@@ -130,8 +130,12 @@ class SimStage(Node):
         self._js_count = 0
         self._js_rate = 0.0
         self._rate_window = (self.now_s(), 0)
+        # one tick at a time: /clock must never go backwards
         self.create_timer(
-            1.0 / p["clock_rate"], self._tick, callback_group=group, clock=self._wall_clock
+            1.0 / p["clock_rate"],
+            self._tick,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+            clock=self._wall_clock,
         )
         ActionServer(
             self,
@@ -256,20 +260,23 @@ class SimStage(Node):
 
     # -- periodic ---------------------------------------------------------------
     def _tick(self) -> None:
+        """Physics tick: /clock, joint states (at publish_rate), ground truth, diagnostics."""
+        joint_state = None
         with self._lock:
             t = self.now_s()
-            if self.clock_pub is not None:
-                self.clock_pub.publish(ClockMsg(clock=self._stamp(t)))
             tip = self.stage.tool_tip(t)
             if t - self._last_js >= 1.0 / self.p["publish_rate"] - 1e-9:
                 self._last_js = t
-                msg = JointState()
-                msg.header.stamp = self._stamp(t)
-                msg.name = list(JOINT_NAMES)
-                msg.position = [float(v) for v in self.stage.joint_readings(t)]
-                msg.velocity = [float(v) for v in self.stage.joint_velocities(t)]
-                self.joint_pub.publish(msg)
+                joint_state = JointState()
+                joint_state.header.stamp = self._stamp(t)
+                joint_state.name = list(JOINT_NAMES)
+                joint_state.position = [float(v) for v in self.stage.joint_readings(t)]
+                joint_state.velocity = [float(v) for v in self.stage.joint_velocities(t)]
                 self._js_count += 1
+        if self.clock_pub is not None:
+            self.clock_pub.publish(ClockMsg(clock=self._stamp(t)))
+        if joint_state is not None:
+            self.joint_pub.publish(joint_state)
         truth = PointStamped()
         truth.header.stamp = self._stamp(t)
         truth.header.frame_id = "xyt_robot"
@@ -314,6 +321,7 @@ class SimStage(Node):
 
     # -- actions ----------------------------------------------------------------
     def _refuse(self, handle: object, result: object, reason: str, code: int = 0) -> object:
+        """Abort a goal that cannot run (never called with self._lock held)."""
         self.get_logger().warning(f"move refused: {reason}")
         result.message = f"refused: {reason}"
         if hasattr(result, "error_code"):
@@ -325,92 +333,112 @@ class SimStage(Node):
         x, y, th = self.stage.joint_readings(self.now_s())
         obj.x, obj.y, obj.theta = float(x), float(y), float(th)
 
+    def _check_goal(self, goal: MoveJoints.Goal) -> tuple[str, int] | None:
+        """Why a goal cannot start (reason, error code), or None. Call with self._lock held."""
+        target = (goal.x, goal.y, goal.theta)
+        if not all(math.isfinite(v) for v in (*target, goal.timeout)):
+            return f"non-finite goal {target}, timeout {goal.timeout}", 0
+        if goal.timeout < 0:
+            return f"negative timeout {goal.timeout} s", 0
+        if not all(self.referenced):
+            names = [j for j, r in zip(JOINT_NAMES, self.referenced, strict=True) if not r]
+            return f"axes not referenced: {', '.join(names)}", 5
+        if self._goal_active:
+            return "another move is running", 0
+        try:
+            self.stage.limits.check(*target)
+        except UnreachableError as exc:
+            return str(exc), 7
+        return None
+
     def _execute_move(self, handle: object) -> MoveJoints.Result:
+        """Run one MoveJoints goal (rclpy calls are made outside self._lock)."""
         goal = handle.request
         result = MoveJoints.Result()
         target = (goal.x, goal.y, goal.theta)
+        injected = False
         with self._lock:
             self._fill_joints(result)
-            if not all(math.isfinite(v) for v in (*target, goal.timeout)):
-                return self._refuse(
-                    handle, result, f"non-finite goal {target}, timeout {goal.timeout}"
-                )
-            if goal.timeout < 0:
-                return self._refuse(handle, result, f"negative timeout {goal.timeout} s")
-            if not all(self.referenced):
-                names = [j for j, r in zip(JOINT_NAMES, self.referenced, strict=True) if not r]
-                return self._refuse(handle, result, f"axes not referenced: {', '.join(names)}", 5)
-            if self._goal_active:
-                return self._refuse(handle, result, "another move is running")
-            try:
-                self.stage.limits.check(*target)
-            except UnreachableError as exc:
-                return self._refuse(handle, result, str(exc), 7)
-            t = self.now_s()
-            start = self.stage.joint_readings(t)
-            self._stop_event.clear()
-            if self.p["fault_abort_next_move"]:
-                self.p["fault_abort_next_move"] = False
-                self.set_parameters([Parameter("fault_abort_next_move", value=False)])
-                handle.abort()
-                result.error_code = 1024
-                result.message = "simulated controller error 1024: motion error (fault injection)"
-                return result
-            settled_at = self.stage.move_to(target, t)
-            self._goal_active = True
+            refusal = self._check_goal(goal)
+            if refusal is None:
+                t = self.now_s()
+                start = self.stage.joint_readings(t)
+                self._stop_event.clear()
+                injected = bool(self.p["fault_abort_next_move"])
+                if injected:
+                    self.p["fault_abort_next_move"] = False
+                else:
+                    settled_at = self.stage.move_to(target, t)
+                    self._goal_active = True
+        if refusal is not None:
+            return self._refuse(handle, result, *refusal)
+        if injected:
+            self.set_parameters([Parameter("fault_abort_next_move", value=False)])
+            result.error_code = 1024
+            result.message = "simulated controller error 1024: motion error (fault injection)"
+            handle.abort()
+            return result
         distance = max(abs(a - b) for a, b in zip(target, start, strict=True)) or 1.0
         timeout = goal.timeout or self.p["default_timeout"] or (settled_at - t) * 2.0 + 2.0
         deadline = t + timeout
         feedback = MoveJoints.Feedback()
+        last_feedback = -math.inf
+        outcome = None
         try:
-            while True:
-                now = self.now_s()
+            while outcome is None:
                 with self._lock:
+                    now = self.now_s()
                     if handle.is_cancel_requested:
                         self.stage.stop(now)
-                        self._fill_joints(result)
-                        result.message = "canceled: stages stopped"
-                        handle.canceled()
-                        return result
-                    if self._stop_event.is_set():
-                        self._fill_joints(result)
-                        result.error_code = 10
-                        result.message = "stopped by /xyt/stop"
-                        handle.abort()
-                        return result
-                    if self.stage.on_target(now):
-                        self._fill_joints(result)
-                        result.message = "on target"
-                        handle.succeed()
-                        return result
-                    if now > deadline:
+                        outcome = ("canceled", 0, "canceled: stages stopped")
+                    elif self._stop_event.is_set():
+                        outcome = ("abort", 10, "stopped by /xyt/stop")
+                    elif self.stage.on_target(now):
+                        outcome = ("succeed", 0, "on target")
+                    elif now > deadline:
                         self.stage.stop(now)
-                        self._fill_joints(result)
-                        result.message = (
-                            f"timeout: not on target after {timeout:.2f} s (stages stopped)"
+                        outcome = (
+                            "abort",
+                            0,
+                            f"timeout: not on target after {timeout:.2f} s (stages stopped)",
                         )
-                        handle.abort()
-                        return result
-                    self._fill_joints(feedback)
-                    here = (feedback.x, feedback.y, feedback.theta)
-                    feedback.remaining = (
-                        max(abs(a - b) for a, b in zip(target, here, strict=True)) / distance
-                    )
-                handle.publish_feedback(feedback)
-                self.sim_sleep(0.02)
+                    if outcome is not None:
+                        self._fill_joints(result)
+                        self._goal_active = False
+                        break
+                    send_feedback = now - last_feedback >= 0.05
+                    if send_feedback:
+                        last_feedback = now
+                        self._fill_joints(feedback)
+                        here = (feedback.x, feedback.y, feedback.theta)
+                        feedback.remaining = (
+                            max(abs(a - b) for a, b in zip(target, here, strict=True)) / distance
+                        )
+                if send_feedback:
+                    handle.publish_feedback(feedback)
+                self._stop_event.wait(0.005)
         finally:
             with self._lock:
                 self._goal_active = False
+        status, result.error_code, result.message = outcome
+        if status == "succeed":
+            handle.succeed()
+        elif status == "canceled":
+            handle.canceled()
+        else:
+            handle.abort()
+        return result
 
     def _execute_reference(self, handle: object) -> Reference.Result:
         goal = handle.request
         result = Reference.Result()
         which = [goal.x, goal.y, goal.theta]
         with self._lock:
-            if self._goal_active:
-                result.referenced = list(self.referenced)
-                return self._refuse(handle, result, "a move is running")
+            busy = self._goal_active
             self._goal_active = True
+            result.referenced = list(self.referenced)
+        if busy:
+            return self._refuse(handle, result, "a move is running")
         try:
             for i, axis in enumerate(AXES):
                 if not which[i]:
