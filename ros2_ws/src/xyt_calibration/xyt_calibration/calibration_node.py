@@ -767,11 +767,12 @@ class CalibrationNode(Node):
 
     def _end(self, goal_handle: Any, result: Any, how: str, message: str) -> Any:
         result.message = message
-        log = self.get_logger().info if how == "cancel" else self.get_logger().warning
-        log(f"goal {'cancelled' if how == 'cancel' else 'aborted'}: {message}")
+        # (rclpy refuses one call site logging at two severities: two calls.)
         if how == "cancel":
+            self.get_logger().info(f"goal cancelled: {message}")
             goal_handle.canceled()
         else:
+            self.get_logger().warning(f"goal aborted: {message}")
             goal_handle.abort()
         return result
 

@@ -340,6 +340,7 @@ def run_demo(
     from rclpy.executors import MultiThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
 
     from xyt_calibration.self_calib import (
         ACTIONS,
@@ -357,7 +358,8 @@ def run_demo(
         params.setdefault(node_name, {}).update(values)
     own_context = not rclpy.ok()
     if own_context:
-        rclpy.init()
+        # Ctrl-C arrives as KeyboardInterrupt with the context alive (goal cancelled).
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     graph = SimGraph(time_scale=config.time_scale, params=params, log_dir=workdir / "logs")
     steps: dict[str, StepOutcome] = {}
     node = executor = None

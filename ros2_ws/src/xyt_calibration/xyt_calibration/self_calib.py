@@ -398,6 +398,7 @@ def run_goal(client: CalibrationClient, kind: str, goal: Any, timeout: float | N
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `ros2 run xyt_calibration self_calib`."""
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import remove_ros_args
 
     raw = list(sys.argv if argv is None else argv)
@@ -405,7 +406,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.bag is not None:
         return offline_bag(args)
     graph = None
-    rclpy.init(args=raw)
+    # No rclpy signal handler: Ctrl-C must reach us as KeyboardInterrupt with the
+    # context still alive, so the goal can be cancelled and its result awaited.
+    rclpy.init(args=raw, signal_handler_options=SignalHandlerOptions.NO)
     executor = spinner = node = None
     try:
         if args.sim:

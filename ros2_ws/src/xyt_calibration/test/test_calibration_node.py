@@ -1,0 +1,385 @@
+"""calibration_node on the simulated graph: separate processes, simulated clock.
+
+One graph (sim_stage, sim_camera, vision_node, calibration_node) for the module;
+the tests run in file order and build on each other: scale -> self -> classical
+-> validation of both models -> services -> failures -> cancel -> vision stopped
+(last: it kills the vision node). Sizes are small so the module takes about two
+minutes; identified parameters are checked against the simulator's truth within
+3 standard deviations as reported by the node.
+
+Truth of u0, v0: the encoders lead the platform by half the backlash in the
+direction of motion and every pose is approached moving +X, +Y, so the classical
+image offset includes that constant; it is compared with the encoder-frame
+truth (`demo.encoder_frame_truth`), the other parameters with the raw truth.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
+
+import rclpy  # noqa: E402
+from action_msgs.msg import GoalStatus  # noqa: E402
+from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
+from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from xyt_calibration.calibration_store import read_calibration  # noqa: E402
+from xyt_calibration.dataset import read_dataset  # noqa: E402
+from xyt_calibration.demo import encoder_frame_truth, read_truth  # noqa: E402
+from xyt_calibration.kinematics import (  # noqa: E402
+    CameraParameters,
+    KinematicParameters,
+    joints_for_image_point,
+    robot_to_image,
+    tool_tip_position,
+)
+from xyt_calibration.self_calib import CalibrationClient  # noqa: E402
+from xyt_calibration.sim_graph import SimGraph  # noqa: E402
+from xyt_interfaces.msg import Calibration as CalibrationMsg  # noqa: E402
+from xyt_interfaces.msg import Measurement  # noqa: E402
+from xyt_interfaces.srv import (  # noqa: E402
+    ForwardKinematics,
+    GetCalibration,
+    Identify,
+    InverseKinematics,
+    LoadCalibration,
+    SaveCalibration,
+)
+from xyt_testing.ros import RosHarness, wait_for  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+TIME_SCALE = 4.0
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@dataclass
+class Sim:
+    graph: SimGraph
+    ros: RosHarness
+    client: CalibrationClient
+    truth: dict[str, float]
+    work: Path
+    measurements: list[Any]
+    results: dict[str, Any] = field(default_factory=dict)
+
+    def run(self, kind: str, timeout: float = 600.0, feedback: Any = None, **fields: Any):
+        got: list[Any] = []
+
+        def on_feedback(fb: Any) -> None:
+            got.append(fb)
+            if feedback is not None:
+                feedback(fb)
+
+        status, result = self.client.run(
+            kind, self.client.goal(kind, **fields), on_feedback, timeout
+        )
+        return status, result, got
+
+    def log(self) -> str:
+        return self.graph.log_tail("calibration_node", 20)
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    work = tmp_path_factory.mktemp("calibration_node")
+    params = {
+        "calibration_node": {
+            "store_dir": str(work / "calibration"),
+            "data_dir": str(work / "sessions"),
+            "report_dir": str(work / "reports"),
+            "vision_timeout": 4.0,
+            "move_timeout": 30.0,
+        }
+    }
+    own_default_context = not rclpy.ok()
+    if own_default_context:
+        rclpy.init()  # SimGraph.wait_ready spins on the default context's executor
+    graph = SimGraph(time_scale=TIME_SCALE, params=params, log_dir=work / "logs")
+    ros = None
+    try:
+        graph.start()
+        graph.wait_ready(timeout=120.0)
+        ros = RosHarness("calibration_node_test", use_sim_time=True)
+        measurements = ros.collect(Measurement, "/xyt_calibration/measurements", 500)
+        yield Sim(graph, ros, CalibrationClient(ros.node), read_truth(ros.node), work, measurements)
+    finally:
+        if ros is not None:
+            ros.close()
+        graph.stop()
+        if own_default_context and rclpy.ok():
+            rclpy.shutdown()
+
+
+def within_3_sigma(msg: CalibrationMsg, truth: dict[str, float]) -> dict[str, float]:
+    """error / sigma per identified parameter; asserts each is within 3."""
+    z = {}
+    for i, name in enumerate(msg.parameter_names):
+        sigma = msg.std_dev[i]
+        assert math.isfinite(sigma) and sigma > 0, (name, sigma)
+        z[name] = (getattr(msg, name) - truth[name]) / sigma
+    bad = {k: round(v, 2) for k, v in z.items() if abs(v) > 3}
+    assert not bad, f"parameters off by more than 3 sigma: {bad} (all: {z})"
+    return z
+
+
+def test_scale_factor_matches_the_camera(sim):
+    status, result, feedback = sim.run("scale", repetitions=1, apply=True)
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    assert result.measurements == 5 and feedback[-1].progress == pytest.approx(1.0)
+    # scale_std is the spread of one increment; the estimate averages 4 of them.
+    assert abs(result.scale - sim.truth["scale"]) < 3 * result.scale_std / 2 + 1e-12
+    data = read_dataset(result.dataset_path)
+    assert len(data) == 5 and data.has_centroid.all() and set(data.sequence) == {"scale"}
+    assert (Path(result.report_path) / "summary.md").is_file()
+    latched = sim.ros.wait_for_message(
+        CalibrationMsg, "/xyt_calibration/calibration", lambda m: m.scale > 0, qos=LATCHED
+    )
+    assert latched.scale == pytest.approx(result.scale)
+    sim.results["scale"] = result
+
+
+def test_self_calibration_matches_the_truth(sim):
+    before = len(sim.measurements)
+    status, result, feedback = sim.run(
+        "self", poses=8, theta_step=math.radians(45.0), seed=3, apply=True
+    )
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    assert result.poses_collected == 8
+    within_3_sigma(result.calibration, sim.truth)
+    assert {f.stage for f in feedback} == {"servo", "identify"}
+    # The Jacobian comes from the scale path: a 66 um chord per 45 deg step is servoed
+    # out in a few iterations.
+    assert max(f.servo_iterations for f in feedback if f.stage == "servo") <= 6
+    data = read_dataset(result.dataset_path)
+    assert len(data) == 8 and np.all(data.servo_error <= 0.3)
+    wait_for(lambda: len(sim.measurements) - before >= 8, 10, "8 Measurement messages")
+    # Every sample went out as a Measurement, with the CSV's values.
+    published = [m for m in sim.measurements[before:] if m.sequence == "self"]
+    assert [m.index for m in published] == list(range(8))
+    assert published[3].x == pytest.approx(data.x[3])
+    report = Path(result.report_path)
+    assert {"summary.md", "calibration-self.yaml", "self-calibration.png"} <= {
+        p.name for p in report.iterdir()
+    }
+    store = read_calibration(sim.work / "calibration" / "calibration.yaml")
+    assert store.method == "self" and store.length == pytest.approx(result.calibration.length)
+    sim.results["self"] = result
+
+
+def test_classical_calibration_matches_the_truth(sim):
+    status, result, feedback = sim.run("classical", measurements=100, seed=5, apply=False)
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    assert result.measurements_collected == 100
+    within_3_sigma(result.calibration, encoder_frame_truth(sim.truth))
+    assert any(f.stage == "identify" for f in feedback)
+    data = read_dataset(result.dataset_path)
+    assert len(data) == 100 and set(np.unique(data.pose)) == {0, 1, 2, 3, 4}
+    assert (Path(result.report_path) / "classical-residuals.png").is_file()
+    sim.results["classical"] = result
+
+
+@pytest.mark.parametrize("model", ["self", "classical"])
+def test_iso9283_validation(sim, model):
+    if model not in sim.results:
+        pytest.skip(f"needs the {model} calibration of the test above")
+    status, result, _ = sim.run("validate", model=model, cycles=2)
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    assert result.frame == ("robot" if model == "self" else "image")
+    assert len(result.points) == 5 and all(len(p.attained_a) == 2 for p in result.points)
+    assert result.ap_max_m < 1e-6, result.message
+    assert result.rp_max_m < 1.5e-6, result.message
+    p1 = result.points[0]
+    expected = (200e-6, 150e-6) if model == "self" else (500.0, 350.0)
+    assert (p1.target_a, p1.target_b) == pytest.approx(expected)
+    metres_per_unit = 1.0 if model == "self" else sim.results["classical"].calibration.scale
+    ap = math.hypot(np.mean(p1.attained_a) - p1.target_a, np.mean(p1.attained_b) - p1.target_b)
+    assert p1.ap_m == pytest.approx(ap * metres_per_unit, rel=1e-9)
+    assert (Path(result.report_path) / f"iso9283-{model}.png").is_file()
+    sim.results[f"validate-{model}"] = result
+
+
+def test_kinematics_services_use_the_active_calibration(sim):
+    got = sim.ros.call(GetCalibration, "/xyt_calibration/get_calibration", GetCalibration.Request())
+    assert got.success and got.calibration.method == "self"
+    cal = got.calibration
+    assert math.isfinite(cal.u0), "Validate(self) located the robot frame in the image"
+    fk = sim.ros.call(
+        ForwardKinematics,
+        "/xyt_calibration/forward_kinematics",
+        ForwardKinematics.Request(x=250e-6, y=200e-6, theta=0.3),
+    )
+    params = KinematicParameters(cal.gamma, cal.length, cal.tau)
+    p = tool_tip_position(250e-6, 200e-6, 0.3, params)
+    assert fk.success and (fk.robot_x, fk.robot_y) == pytest.approx(tuple(p), abs=1e-12)
+    camera = CameraParameters(cal.scale, cal.zeta, cal.u0, cal.v0)
+    assert fk.has_image and (fk.u, fk.v) == pytest.approx(tuple(robot_to_image(p, camera)))
+    ik = sim.ros.call(
+        InverseKinematics,
+        "/xyt_calibration/inverse_kinematics",
+        InverseKinematics.Request(frame="image", a=fk.u, b=fk.v, theta=0.3),
+    )
+    assert ik.success and (ik.x, ik.y) == pytest.approx((250e-6, 200e-6), abs=1e-12)
+    far = sim.ros.call(
+        InverseKinematics,
+        "/xyt_calibration/inverse_kinematics",
+        InverseKinematics.Request(frame="robot", a=0.05, b=0.0, theta=0.0),
+    )
+    assert not far.success and "X joint" in far.message
+
+
+def test_identify_from_the_dataset_reproduces_the_live_result(sim):
+    live = sim.results.get("classical")
+    if live is None:
+        pytest.skip("needs the classical calibration")
+    response = sim.ros.call(
+        Identify,
+        "/xyt_calibration/identify",
+        Identify.Request(method="classical", dataset_path=live.dataset_path, seed=5),
+        timeout=120.0,
+    )
+    assert response.success, response.message
+    for name in live.calibration.parameter_names:
+        assert getattr(response.calibration, name) == pytest.approx(
+            getattr(live.calibration, name), rel=1e-9, abs=1e-12
+        ), name
+    bad = sim.ros.call(
+        Identify,
+        "/xyt_calibration/identify",
+        Identify.Request(method="classical", dataset_path="/nonexistent.csv"),
+    )
+    assert not bad.success and "not found" in bad.message
+
+
+def test_save_and_load_calibration(sim, tmp_path):
+    saved = sim.ros.call(
+        SaveCalibration,
+        "/xyt_calibration/save_calibration",
+        SaveCalibration.Request(path=str(tmp_path / "copy.yaml")),
+    )
+    assert saved.success and Path(saved.path).is_file()
+    loaded = sim.ros.call(
+        LoadCalibration,
+        "/xyt_calibration/load_calibration",
+        LoadCalibration.Request(path=saved.path),
+    )
+    assert loaded.success and loaded.calibration.method == "self"
+    (tmp_path / "bad.yaml").write_text("format: xyt_calibration/1\nmethod: self\n")
+    bad = sim.ros.call(
+        LoadCalibration,
+        "/xyt_calibration/load_calibration",
+        LoadCalibration.Request(path=str(tmp_path / "bad.yaml")),
+    )
+    assert not bad.success and "parameters" in bad.message
+
+
+def test_move_tool_tip_in_the_image(sim):
+    status, result, _ = sim.run("move", frame="image", a=520.0, b=400.0, theta=0.0, measure=True)
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    assert result.measured and result.error_m < 1.0e-6, result.message
+    cal = sim.ros.call(
+        GetCalibration, "/xyt_calibration/get_calibration", GetCalibration.Request()
+    ).calibration
+    x, y = joints_for_image_point(
+        (520.0, 400.0),
+        0.0,
+        KinematicParameters(cal.gamma, cal.length, cal.tau),
+        CameraParameters(cal.scale, cal.zeta, cal.u0, cal.v0),
+    )
+    assert (result.x, result.y) == pytest.approx((x, y), abs=0.05e-6)
+
+
+def test_unreachable_validation_point_is_reported(sim):
+    status, result, _ = sim.run(
+        "validate", model="self", cycles=2, points_a=[200e-6, 9e-3], points_b=[150e-6, 0.0]
+    )
+    assert status == GoalStatus.STATUS_ABORTED
+    assert "P2" in result.message and "unreachable" in result.message, result.message
+
+
+def test_sphere_leaving_the_field_of_view_is_reported(sim):
+    status, result, _ = sim.run("scale", width=800e-6, height=100e-6, repetitions=1)
+    assert status == GoalStatus.STATUS_ABORTED
+    assert "not in the field of view" in result.message, result.message
+    assert "touches border" in result.message or "no sphere" in result.message
+
+
+def _set_sim_stage(sim, name, value):
+    param = ParameterMsg(
+        name=name, value=ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    )
+    response = sim.ros.call(
+        SetParameters, "/sim_stage/set_parameters", SetParameters.Request(parameters=[param])
+    )
+    assert response.results[0].successful, response.results[0].reason
+
+
+def test_driver_aborting_a_move_ends_the_action(sim):
+    _set_sim_stage(sim, "fault_abort_next_move", True)
+    status, result, _ = sim.run("scale", repetitions=1)
+    assert status == GoalStatus.STATUS_ABORTED
+    assert "driver aborted the move" in result.message, result.message
+    assert result.dataset_path and read_dataset(result.dataset_path).truncated is False
+
+
+def _joint_state(sim, after=None):
+    msg = sim.ros.wait_for_message(
+        JointState,
+        "/xyt/joint_states",
+        (lambda m: True) if after is None else (lambda m: _seconds(m.header.stamp) > after),
+        timeout=20.0,
+    )
+    return _seconds(msg.header.stamp), np.array(msg.position), np.array(msg.velocity)
+
+
+def _seconds(stamp):
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def test_cancel_stops_the_stages_and_keeps_the_samples(sim):
+    from xyt_testing.ros import wait_future
+
+    client = sim.client.clients["classical"]
+    goal = sim.client.goal("classical", measurements=1081, seed=1)
+    seen = []
+    handle = wait_future(
+        client.send_goal_async(goal, feedback_callback=lambda m: seen.append(m.feedback)),
+        30,
+        "goal response",
+    )
+    assert handle.accepted
+    wait_for(lambda: seen and seen[-1].measurements >= 6, 120, "6 classical measurements")
+    wait_future(handle.cancel_goal_async(), 30, "cancel response")
+    response = wait_future(handle.get_result_async(), 60, "result after cancel")
+    assert response.status == GoalStatus.STATUS_CANCELED, response.result.message
+    result = response.result
+    assert "cancelled" in result.message and result.dataset_path
+    data = read_dataset(result.dataset_path)
+    assert data.truncated is False
+    assert result.measurements_collected == len(data) >= 6
+    assert len(data) < 1081
+    # The stages stand still: no motion, and the joints do not change any more.
+    t0, first, velocity = _joint_state(sim)
+    assert np.all(velocity == 0.0)
+    _, later, _ = _joint_state(sim, after=t0 + 1.0)
+    assert later == pytest.approx(first, abs=1e-9)
+
+
+def test_vision_node_that_stops_publishing_ends_the_action(sim):
+    proc = sim.graph.processes["vision_node"]
+    os.killpg(proc.pid, signal.SIGINT)
+    proc.wait(timeout=20)
+    status, result, _ = sim.run("scale", repetitions=1)
+    assert status == GoalStatus.STATUS_ABORTED
+    assert "no centroid" in result.message and "vision node" in result.message, result.message

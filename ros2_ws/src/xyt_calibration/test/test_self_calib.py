@@ -1,0 +1,125 @@
+"""self_calib: argument parsing (plain), and `self_calib --sim` end to end (processes)."""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
+
+from xyt_calibration.dataset import read_dataset  # noqa: E402
+from xyt_calibration.self_calib import ProgressBar, build_goal, parse  # noqa: E402
+
+
+class _FakeClient:
+    def goal(self, kind, **fields):
+        return (kind, fields)
+
+
+def test_default_subcommand_is_self_and_goals_are_si():
+    args = parse(["--sim", "--poses", "12", "--step-deg", "30", "--target", "500", "380"])
+    assert args.command == "self" and args.sim
+    kind, fields = build_goal(_FakeClient(), args)
+    assert kind == "self" and fields["poses"] == 12
+    assert fields["theta_step"] == pytest.approx(math.radians(30))
+    assert (fields["target_u"], fields["target_v"]) == (500.0, 380.0) and fields["use_target"]
+    assert fields["apply"] is True
+    kind, fields = build_goal(_FakeClient(), parse(["scale", "--width", "250", "--no-apply"]))
+    assert kind == "scale" and fields["width"] == pytest.approx(250e-6) and not fields["apply"]
+    kind, fields = build_goal(_FakeClient(), parse(["move", "robot", "200", "150"]))
+    assert (fields["a"], fields["b"]) == pytest.approx((200e-6, 150e-6))
+    kind, fields = build_goal(_FakeClient(), parse(["move", "image", "500", "350"]))
+    assert (fields["a"], fields["b"]) == (500.0, 350.0)
+    assert parse(["validate", "--model", "self"]).command == "validate"
+
+
+def test_progress_bar_writes_plain_lines_when_not_a_terminal(tmp_path):
+    out = (tmp_path / "bar.txt").open("w")
+    bar = ProgressBar("SelfCalibrate", stream=out)
+    bar.update(0.0, "pose 0/72")
+    bar.update(1.0, "pose 72/72")
+    bar.close()
+    out.close()
+    text = (tmp_path / "bar.txt").read_text().splitlines()
+    assert text[0].startswith("SelfCalibrate [") and "0.0%" in text[0]
+    assert "100.0% pose 72/72" in text[-1]
+
+
+def _self_calib(*args: str) -> list[str]:
+    from xyt_testing.ros import executable_path
+
+    return [sys.executable, str(executable_path("xyt_calibration", "self_calib")), *args]
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_self_calib_sim_exits_0_with_a_report(tmp_path):
+    cmd = _self_calib(
+        "--sim",
+        "--poses",
+        "4",
+        "--step-deg",
+        "90",
+        "--time-scale",
+        "4",
+        "--workdir",
+        str(tmp_path),
+        "--timeout",
+        "400",
+    )
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    lines = done.stdout.splitlines()
+    report = Path(next(line for line in lines if line.startswith("Report: "))[8:])
+    assert (report / "summary.md").is_file() and (report / "self-calibration.png").is_file()
+    assert any(line.strip().startswith("L = ") and "µm" in line for line in lines)
+    assert any(line.strip().startswith("τ = ") and "±" in line for line in lines)
+    assert "SelfCalibrate [" in done.stderr  # the progress bar
+    assert (tmp_path / "calibration" / "calibration.yaml").is_file()
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_ctrl_c_cancels_cleanly_and_keeps_the_samples(tmp_path):
+    cmd = _self_calib("--sim", "--poses", "72", "--time-scale", "4", "--workdir", str(tmp_path))
+    log = (tmp_path / "out.txt").open("w")
+    err = (tmp_path / "err.txt").open("w")
+    proc = subprocess.Popen(cmd, stdout=log, stderr=err, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while (
+            max(
+                map(int, re.findall(r"pose (\d+)/72", (tmp_path / "err.txt").read_text())),
+                default=0,
+            )
+            < 3
+        ):
+            assert proc.poll() is None, (tmp_path / "err.txt").read_text()
+            assert time.monotonic() < deadline, "no progress within 300 s"
+            time.sleep(0.2)
+        os.kill(proc.pid, signal.SIGINT)
+        rc = proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        log.close()
+        err.close()
+    out, errors = (tmp_path / "out.txt").read_text(), (tmp_path / "err.txt").read_text()
+    assert rc == 130, out + errors
+    assert "cancelled" in errors
+    partial = Path(
+        next(line for line in out.splitlines() if "Dataset (partial)" in line).split(": ", 1)[1]
+    )
+    data = read_dataset(partial)
+    assert 3 <= len(data) < 72 and not data.truncated
+    # Every process of the simulated graph is gone.
+    left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True)
+    assert left.stdout.strip() == ""
