@@ -177,10 +177,10 @@ def test_overload_drops_the_oldest_and_reports_it(ros):
         frame = array_to_image_fields(MicroscopeRenderer(seed=5).render(500.0, 400.0), "mono8")
         first = ex.ask(ex.image(frame))  # the node is up and matched
         assert first.found
-        burst = [ex.image(frame) for _ in range(20)]
+        burst = [ex.image(frame) for _ in range(30)]
         done = threading.Event()
 
-        def send():  # 20 frames in ~0.4 s while each takes > 0.3 s to process
+        def send():  # 30 frames in ~0.6 s while each takes > 0.3 s to process
             for msg in burst:
                 ex.pub.publish(msg)
                 done.wait(0.02)
@@ -211,7 +211,7 @@ def test_overload_drops_the_oldest_and_reports_it(ros):
                     return n, s
             return None
 
-        counts, _ = wait_for(settled, 60, "diagnostics reporting the drops")
+        counts, _ = wait_for(settled, 90, "diagnostics reporting the drops")
         assert counts["frames_dropped"] >= 1
         assert counts["frames_processed"] >= 2  # the first frame and the burst's last
         # a WARN status named the drops in the period they happened

@@ -1,0 +1,287 @@
+"""sim_camera: the simulated microscope camera, looking at the simulated tool tip.
+
+Subscribes to the simulated stage's true tool tip (``/xyt/sim/ground_truth/tool_tip``,
+geometry_msgs/PointStamped, robot frame, m), projects it into the image with the
+camera model of eq. 8 (``xyt_calibration.kinematics.robot_to_image``, true parameters
+``scale``, ``zeta``, ``u0``, ``v0``: read-only ROS parameters, so tests can read the
+truth) and publishes the rendered microscope image (``xyt_vision.render``) on
+``/camera/image_raw`` at ``frame_rate`` frames per second of the node's clock
+(simulated seconds under ``use_sim_time``). Each frame shows the newest tool-tip
+sample stamped at or before the frame's time (the exposure) and carries that sample's
+stamp. Nothing is published before the first tool-tip sample.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import math
+import sys
+import threading
+from collections.abc import Sequence
+from typing import TypeVar
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import Image
+from xyt_calibration.kinematics import PAPER_CAMERA, CameraParameters, robot_to_image
+
+from xyt_vision.image_convert import array_to_image_fields
+from xyt_vision.render import (
+    PAPER_SPHERE_DIAMETER_M,
+    Dust,
+    Illumination,
+    MicroscopeRenderer,
+    Particle,
+)
+
+NODE_NAME = "sim_camera"
+TOOL_TIP_TOPIC = "/xyt/sim/ground_truth/tool_tip"
+IMAGE_TOPIC = "/camera/image_raw"
+IMAGE_QOS = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
+"""Images go out reliably: compatible with best-effort (sensor-data) and reliable readers."""
+
+# name -> (default, description); all read-only (they define the simulated truth)
+PARAMETERS: dict[str, tuple[object, str]] = {
+    "frame_rate": (7.5, "[Hz, node clock] frames per second"),
+    "scale": (float(PAPER_CAMERA.scale), "[m/px] true lambda (eq. 7, 8)"),
+    "zeta": (float(PAPER_CAMERA.zeta), "[rad] true image rotation zeta (eq. 8)"),
+    "u0": (float(PAPER_CAMERA.u0), "[px] true image column of the robot origin (eq. 8)"),
+    "v0": (float(PAPER_CAMERA.v0), "[px] true image row of the robot origin (eq. 8)"),
+    "width": (1024, "[px] image width"),
+    "height": (768, "[px] image height"),
+    "frame_id": ("camera", "frame_id of the images"),
+    "sphere_diameter": (PAPER_SPHERE_DIAMETER_M, "[m] diameter of the glass microsphere"),
+    "blur_sigma_px": (1.2, "[px] Gaussian optical blur"),
+    "illumination": (0.75, "[fraction of full scale] background level at the image centre"),
+    "vignetting": (0.12, "[1] fractional fall-off of the illumination at the corners"),
+    "gradient_u": (0.06, "[1] fractional illumination change left to right"),
+    "gradient_v": (-0.04, "[1] fractional illumination change top to bottom"),
+    "photon_noise": (True, "photon (shot) noise on"),
+    "full_well_e": (10000.0, "[e-] electrons at full scale (sets the shot noise)"),
+    "read_noise_e": (12.0, "[e-] read noise, rms"),
+    "bit_depth": (8, "8 -> mono8; 9..16 -> mono16 with that many significant bits"),
+    "dust": ([], "dust specks, flat list u, v, radius_px, opacity, u, v, ... (px, px, px, 1)"),
+    "second_particle": ([], "[px] u, v of a second, static sphere in view; empty = none"),
+    "seed": (0, "random seed of the noise"),
+}
+
+
+T = TypeVar("T")
+
+
+class ParameterError(ValueError):
+    """A parameter value the node refuses (the message names the parameter)."""
+
+
+def _floats(name: str, value: object) -> list[float]:
+    if value is None:
+        return []
+    vals = list(value)
+    if not all(isinstance(q, (int, float)) and not isinstance(q, bool) for q in vals):
+        raise ParameterError(f"{name} must be a list of numbers, got {vals!r}")
+    return [float(q) for q in vals]
+
+
+def renderer_from_parameters(p: dict[str, object]) -> MicroscopeRenderer:
+    """The MicroscopeRenderer the parameters describe; ParameterError naming a bad one."""
+    if not float(p["frame_rate"]) > 0.0:
+        raise ParameterError(f"frame_rate must be > 0, got {p['frame_rate']}")
+    if not float(p["scale"]) > 0.0:
+        raise ParameterError(f"scale must be > 0 (m/px), got {p['scale']}")
+    dust = _floats("dust", p["dust"])
+    if len(dust) % 4:
+        raise ParameterError(
+            f"dust must hold groups of 4 numbers (u, v, radius_px, opacity), got {len(dust)}"
+        )
+    particle = _floats("second_particle", p["second_particle"])
+    if len(particle) not in (0, 2):
+        raise ParameterError(f"second_particle must be [] or [u, v], got {particle}")
+    bit_depth = int(p["bit_depth"])
+    if not 8 <= bit_depth <= 16:
+        raise ParameterError(f"bit_depth must be in 8..16, got {bit_depth}")
+    try:
+        specks = [Dust(*dust[i : i + 4]) for i in range(0, len(dust), 4)]
+        return MicroscopeRenderer(
+            width=int(p["width"]),
+            height=int(p["height"]),
+            sphere_diameter_m=float(p["sphere_diameter"]),
+            scale_m_per_px=float(p["scale"]),
+            blur_sigma_px=float(p["blur_sigma_px"]),
+            illumination=Illumination(
+                level=float(p["illumination"]),
+                vignetting=float(p["vignetting"]),
+                gradient=(float(p["gradient_u"]), float(p["gradient_v"])),
+            ),
+            photon_noise=bool(p["photon_noise"]),
+            full_well_e=float(p["full_well_e"]),
+            read_noise_e=float(p["read_noise_e"]),
+            bit_depth=bit_depth,
+            dust=specks,
+            second_particle=Particle(*particle, float(p["sphere_diameter"])) if particle else None,
+            seed=int(p["seed"]),
+        )
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from exc
+
+
+def sample_at(samples: Sequence[tuple[int, T]], now_ns: int) -> T | None:
+    """The newest sample stamped at or before now (the exposure), else the newest of all.
+
+    ``samples``: (stamp [ns], sample) in arrival order. The fallback covers a stage whose
+    stamps run on another clock than the camera's.
+    """
+    best: tuple[int, T] | None = None
+    for stamp, sample in samples:
+        if stamp <= now_ns and (best is None or stamp >= best[0]):
+            best = (stamp, sample)
+    if best is not None:
+        return best[1]
+    return samples[-1][1] if samples else None
+
+
+class SimCamera(Node):
+    """Renders the sphere at the true tool tip, at frame_rate on the node's clock."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        for name, (default, text) in PARAMETERS.items():
+            desc = ParameterDescriptor(description=text, read_only=True)
+            if isinstance(default, list):
+                desc.dynamic_typing = True
+            self.declare_parameter(name, default, desc)
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.renderer = renderer_from_parameters(p)
+        self.p = p
+        self.camera = CameraParameters(
+            scale=float(p["scale"]), zeta=float(p["zeta"]), u0=float(p["u0"]), v0=float(p["v0"])
+        )
+        self.encoding = "mono8" if self.renderer.bit_depth <= 8 else "mono16"
+        self._lock = threading.Lock()
+        self._tips: collections.deque[tuple[int, PointStamped]] = collections.deque(maxlen=64)
+        self.frames = 0
+        self.samples = 0
+        self._last_uv = (math.nan, math.nan)
+        self._window = (0, None)
+
+        self.image_pub = self.create_publisher(Image, IMAGE_TOPIC, IMAGE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        tip_qos = QoSProfile(
+            depth=10,
+            reliability=qos_profile_sensor_data.reliability,
+            durability=qos_profile_sensor_data.durability,
+        )
+        # own callback group: samples must not queue behind /clock (default group)
+        self.create_subscription(
+            PointStamped,
+            TOOL_TIP_TOPIC,
+            self._on_tip,
+            tip_qos,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+        )
+        self.create_timer(
+            1.0 / float(p["frame_rate"]),
+            self._on_frame,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+        )
+        self.create_timer(
+            1.0, self._publish_diagnostics, callback_group=MutuallyExclusiveCallbackGroup()
+        )
+
+    def _on_tip(self, msg: PointStamped) -> None:
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        with self._lock:
+            self._tips.append((stamp_ns, msg))
+            self.samples += 1
+
+    def image_point(self, x: float, y: float) -> tuple[float, float]:
+        """Image position [px] of a robot-frame point [m] (eq. 8)."""
+        w = robot_to_image(np.array([x, y]), self.camera)
+        return float(w[0]), float(w[1])
+
+    def _on_frame(self) -> None:
+        now_ns = self.get_clock().now().nanoseconds
+        with self._lock:
+            tip = sample_at(self._tips, now_ns)
+        if tip is None:
+            return
+        u, v = self.image_point(tip.point.x, tip.point.y)
+        if not (math.isfinite(u) and math.isfinite(v)):
+            self.get_logger().warning(f"tool tip ({tip.point.x}, {tip.point.y}) is not finite")
+            return
+        image = self.renderer.render(u, v)
+        msg = Image(**array_to_image_fields(image, self.encoding))
+        msg.header.stamp = tip.header.stamp
+        msg.header.frame_id = str(self.p["frame_id"])
+        self.image_pub.publish(msg)
+        self.frames += 1
+        self._last_uv = (u, v)
+
+    def _publish_diagnostics(self) -> None:
+        now = self.get_clock().now()
+        n0, t0 = self._window
+        rate = 0.0
+        if t0 is not None:
+            dt = (now - t0).nanoseconds * 1e-9
+            rate = (self.frames - n0) / dt if dt > 0 else 0.0
+        self._window = (self.frames, now)
+        waiting = not self._tips
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if waiting else DiagnosticStatus.OK,
+            name=f"{NODE_NAME}: images",
+            hardware_id=NODE_NAME,
+            message=f"waiting for {TOOL_TIP_TOPIC}" if waiting else f"{rate:.2f} frames/s",
+        )
+        u, v = self._last_uv
+        status.values = [
+            KeyValue(key="frames_published", value=str(self.frames)),
+            KeyValue(key="frame_rate_hz", value=f"{rate:.3f}"),
+            KeyValue(key="target_rate_hz", value=f"{float(self.p['frame_rate']):.3f}"),
+            KeyValue(key="tool_tip_samples", value=str(self.samples)),
+            KeyValue(key="last_u_px", value=f"{u:.3f}"),
+            KeyValue(key="last_v_px", value=f"{v:.3f}"),
+        ]
+        arr = DiagnosticArray()
+        arr.header.stamp = now.to_msg()
+        arr.status.append(status)
+        self.diag_pub.publish(arr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the simulated camera (parameters: see PARAMETERS or config/sim_camera.yaml)."""
+    argv = sys.argv if argv is None else argv
+    parser = argparse.ArgumentParser(
+        prog=NODE_NAME,
+        description=f"Simulated microscope camera: {TOOL_TIP_TOPIC} -> {IMAGE_TOPIC}. "
+        "Parameters (--ros-args -p name:=value): "
+        + "; ".join(f"{k} [{v[0]!r}]: {v[1]}" for k, v in PARAMETERS.items()),
+    )
+    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    try:
+        node = SimCamera()
+    except Exception as exc:  # noqa: BLE001 - bad parameters end start-up with their reason
+        print(f"{NODE_NAME}: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executor = MultiThreadedExecutor(num_threads=3)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
