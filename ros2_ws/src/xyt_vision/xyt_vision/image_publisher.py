@@ -1,0 +1,148 @@
+"""image_publisher: replay a folder of images or a video file on ``/camera/image_raw``.
+
+``image_publisher PATH [--rate HZ] [--loop] [--frame-id ID]`` (or the ROS parameters
+``path``, ``rate``, ``loop``, ``frame_id``; ``wait_for_subscriber`` holds the first
+frame until a subscriber has matched). Frames are published at ``rate`` per
+second of the node's clock (simulated time under ``use_sim_time``), stamped with that
+clock, as mono8, mono16 or bgr8 as read. Without ``loop`` the node exits (code 0)
+after the last frame; an unusable source ends it with code 2 and the reason.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image
+
+from xyt_vision.image_convert import array_to_image_fields
+from xyt_vision.image_sources import ImageSourceError, open_source
+
+NODE_NAME = "image_publisher"
+IMAGE_TOPIC = "/camera/image_raw"
+IMAGE_QOS = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
+"""Images go out reliably: compatible with best-effort (sensor-data) and reliable readers."""
+
+
+class ImagePublisher(Node):
+    """Publishes the frames of an image source at a fixed rate."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.declare_parameter(
+            "path", "", ParameterDescriptor(description="folder of images or video file")
+        )
+        self.declare_parameter(
+            "rate",
+            7.5,
+            ParameterDescriptor(
+                description="[Hz, node clock] frames per second",
+                floating_point_range=[FloatingPointRange(from_value=0.001, to_value=1000.0)],
+            ),
+        )
+        self.declare_parameter("loop", False, ParameterDescriptor(description="start again"))
+        self.declare_parameter("frame_id", "camera", ParameterDescriptor(description="frame_id"))
+        self.declare_parameter(
+            "wait_for_subscriber",
+            False,
+            ParameterDescriptor(description="hold the first frame until someone subscribes"),
+        )
+        path = str(self.get_parameter("path").value)
+        if not path:
+            raise ImageSourceError("no image source: give PATH or -p path:=<folder or video>")
+        self.rate = float(self.get_parameter("rate").value)
+        self.frame_id = str(self.get_parameter("frame_id").value)
+        self.source = open_source(path, rate_hz=None, loop=bool(self.get_parameter("loop").value))
+        self._frames = iter(self.source)
+        self.published = 0
+        self._hold = bool(self.get_parameter("wait_for_subscriber").value)
+        self.finished = False
+        self.error: str | None = None
+        self.pub = self.create_publisher(Image, IMAGE_TOPIC, IMAGE_QOS)
+        self.create_timer(1.0 / self.rate, self._on_timer)
+        self.get_logger().info(f"publishing {path} on {IMAGE_TOPIC} at {self.rate:g} Hz")
+
+    def _on_timer(self) -> None:
+        if self.finished:
+            return
+        if self._hold and self.pub.get_subscription_count() == 0:
+            return
+        self._hold = False
+        try:
+            frame = next(self._frames)
+        except StopIteration:
+            self.finished = True
+            self.get_logger().info(f"end of source after {self.published} frame(s)")
+            return
+        except ImageSourceError as exc:
+            self.finished = True
+            self.error = str(exc)
+            self.get_logger().error(self.error)
+            return
+        msg = Image(**array_to_image_fields(frame.image, frame.encoding))
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self.frame_id
+        self.pub.publish(msg)
+        self.published += 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Publish a folder or video (see the module docstring)."""
+    argv = sys.argv if argv is None else argv
+    parser = argparse.ArgumentParser(
+        prog=NODE_NAME,
+        description=f"Publish a folder of images (png, tif, jpg, bmp; name order) or a video "
+        f"file on {IMAGE_TOPIC}. ROS parameters: path, rate, loop, frame_id, "
+        "wait_for_subscriber.",
+    )
+    parser.add_argument("path", nargs="?", help="folder of images or video file")
+    parser.add_argument("--rate", type=float, help="frames per second [Hz] (default 7.5)")
+    parser.add_argument("--loop", action="store_true", help="start again at the end")
+    parser.add_argument("--frame-id", help="frame_id of the images (default camera)")
+    args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    if args.rate is not None and not args.rate > 0:
+        parser.error(f"--rate must be > 0, got {args.rate}")
+    overrides = []
+    if args.path is not None:
+        overrides.append(Parameter("path", value=args.path))
+    if args.rate is not None:
+        overrides.append(Parameter("rate", value=float(args.rate)))
+    if args.loop:
+        overrides.append(Parameter("loop", value=True))
+    if args.frame_id is not None:
+        overrides.append(Parameter("frame_id", value=args.frame_id))
+    rclpy.init(args=argv)
+    try:
+        node = ImagePublisher(parameter_overrides=overrides)
+    except Exception as exc:  # noqa: BLE001 - bad source / parameters end start-up with the reason
+        print(f"{NODE_NAME}: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok() and not node.finished:
+            executor.spin_once(timeout_sec=0.5)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node.finished and node.published and rclpy.ok():
+            # let reliable subscribers have the last frame before leaving
+            node.pub.wait_for_all_acked(Duration(seconds=2.0))
+        node.destroy_node()
+        rclpy.try_shutdown()
+    if node.error:
+        print(f"{NODE_NAME}: {node.error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
