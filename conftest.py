@@ -11,7 +11,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT / "tests"))
 
-from xyt_testing.domain import claim_domain_id  # noqa: E402
+from xyt_calibration.ros_domain import claim_domain_id  # noqa: E402
 
 # Claimed before any test imports rclpy, so every node of this run (in-process
 # or child process, which inherit the environment) is on a private domain.

@@ -24,8 +24,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
-
-from xyt_testing.domain import claim_domain_id
+from xyt_calibration.ros_domain import claim_domain_id
 
 DEFAULT_TIMEOUT = 30.0
 

@@ -1,7 +1,9 @@
-"""Give each test process its own ROS_DOMAIN_ID, with discovery kept on localhost.
+"""A private ROS_DOMAIN_ID for this process, with discovery kept on localhost.
 
-Concurrent pytest runs on one machine (CI, developers, benchmarks) must not see
-each other's nodes. A domain is claimed by holding an exclusive `flock` on a
+A simulated graph (`self_calib --sim`, the demo, a test run) must never share
+a domain with a real bench, nor concurrent runs with each other: a goal sent to
+"/xyt/move_joints" would reach every stage on the domain. A domain is claimed
+by holding an exclusive `flock` on a
 file under the system temp dir for the life of the process; the lock is
 released by the kernel when the process ends, however it ends.
 """
@@ -20,8 +22,13 @@ _held: list[int] = []  # file descriptors kept open while the process lives
 
 
 def claim_domain_id() -> int:
-    """Claim a free ROS_DOMAIN_ID for this process and export it (idempotent)."""
-    if os.environ.get("XYT_TEST_DOMAIN_CLAIMED") == str(os.getpid()):
+    """Claim a free ROS_DOMAIN_ID for this process and export it (idempotent).
+
+    Call before rclpy.init: child processes inherit the exported variables. A
+    domain claimed by this process or by the process that started it (which
+    holds the claim while it lives; XYT_DOMAIN_CLAIMED_BY) is kept.
+    """
+    if os.environ.get("XYT_DOMAIN_CLAIMED_BY") and os.environ.get("ROS_DOMAIN_ID"):
         return int(os.environ["ROS_DOMAIN_ID"])
     lock_dir = Path(tempfile.gettempdir()) / "xyt-ros-domains"
     lock_dir.mkdir(exist_ok=True)
@@ -37,6 +44,6 @@ def claim_domain_id() -> int:
         _held.append(fd)
         os.environ["ROS_DOMAIN_ID"] = str(domain)
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        os.environ["XYT_TEST_DOMAIN_CLAIMED"] = str(os.getpid())
+        os.environ["XYT_DOMAIN_CLAIMED_BY"] = str(os.getpid())
         return domain
     raise RuntimeError(f"no free ROS domain id in {_FIRST}..{_LAST} (lock files in {lock_dir})")
