@@ -8,13 +8,15 @@ The paper's method: binarise the image, extract the exterior contour of the sphe
 sphere does not matter) and take the centre of the blob. Its moments give
 ``u_binary, v_binary``.
 
-The refinement (``refine="edge"``, the default, chosen by measurement — see
-``benchmarks/vision.py`` and the README of this package): along ``n_rays`` radial
+The refinement (``refine="edge"``, the default, chosen by measurement with
+``benchmarks/vision.py``: 0.005 px rms on rendered frames at default noise, against
+0.007 px for grey-level moments and 0.045 px for the binary centroid): along ``n_rays`` radial
 profiles through the binary centre, each sampled by bilinear interpolation across the
 outline, the edge position is the *area* estimate ``r_a + integral (1 - n(r)) dr`` of
-the profile normalised between its inner (rim) and outer (background) plateau levels.
-It is linear in the grey levels (no noise bias), independent of the local
-illumination level (each ray has its own plateaus) and of any symmetric blur. A
+the profile, divided by a background plane fitted to the outer plateaus of all rays
+(an illumination gradient along a ray would otherwise shift its edge) and normalised
+between its inner (rim) and outer (background) plateau levels. It is linear in the
+grey levels (no noise bias) and independent of any symmetric blur. A
 least-squares circle fit to the edge points, with outlier rays (dust on the outline)
 rejected, gives ``u, v``; the rays are re-cast from the fitted centre once.
 ``refine="moments"`` is the alternative that was measured against it: the grey-level
