@@ -4,6 +4,10 @@
 real time), sim_camera, vision_node and, optionally, calibration_node, each
 resolved the way `ros2 run` resolves executables and each with
 `use_sim_time:=true`. Used by `self_calib --sim`, the demo, benchmarks and tests.
+
+Call `xyt_calibration.ros_domain.claim_domain_id()` before `rclpy.init` in the
+process that starts the graph: the graph then has a ROS domain of its own and
+can never reach (or be reached by) a real bench or another simulated graph.
 """
 
 from __future__ import annotations
@@ -90,6 +94,11 @@ class SimGraph:
         params: dict[str, Any] = {"use_sim_time": True}
         if name == "sim_stage":
             params.update(publish_clock=True, time_scale=self.time_scale)
+        if name == "vision_node":
+            # Fast DDS's default transports lose most best-effort 1024x768 frames
+            # (they exceed the 512 kB shared-memory segment); sim_camera publishes
+            # reliably, so a reliable subscription gets every frame.
+            params["reliable"] = True
         params.update(self.params.get(name, {}))
         cmd = [sys.executable, str(executable_path(package, executable)), "--ros-args"]
         for key, value in params.items():
