@@ -30,7 +30,6 @@ only ever starts from a goal.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import threading
@@ -38,22 +37,21 @@ import time
 import traceback
 from dataclasses import dataclass, field
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from xyt_calibration.kinematics import JointLimits, UnreachableError
+from xyt_calibration.node_runner import parameter_help, run_node
 from xyt_interfaces.action import MoveJoints, Reference
 from xyt_interfaces.srv import GetControllerInfo
 
 from xyt_driver.axes import AxisError
-from xyt_driver.driver_config import PARAMETERS, DriverConfig, ParameterError
+from xyt_driver.driver_config import PARAMETERS, DriverConfig
 from xyt_driver.stage import Sample, Stage
 
 NODE_NAME = "driver_node"
@@ -499,32 +497,15 @@ class DriverNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """Run the driver (parameters: driver_config.PARAMETERS or config/driver.yaml)."""
-    argv = list(sys.argv if argv is None else argv)
-    parser = argparse.ArgumentParser(
-        prog=NODE_NAME,
-        description="Driver of the XYTheta stages (PI C-863 X, Y; SmarAct MCS Theta). "
-        "Parameters (--ros-args -p name:=value or --params-file): "
-        + ", ".join(f"{k} [{v[0]!r}]" for k, v in PARAMETERS.items()),
+    return run_node(
+        NODE_NAME,
+        "Driver of the XYTheta stages (PI C-863 X, Y; SmarAct MCS Theta). "
+        + parameter_help(PARAMETERS),
+        DriverNode,
+        argv,
+        threads=6,
+        on_exit=lambda node: node.shutdown(),
     )
-    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
-    try:
-        node = DriverNode()
-    except ParameterError as exc:
-        print(f"{NODE_NAME}: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    executor = MultiThreadedExecutor(num_threads=6)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
 
 
 if __name__ == "__main__":

@@ -10,13 +10,11 @@ running `time_scale` times faster than real time, so the whole graph
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import threading
 import time
 
-import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
@@ -24,13 +22,13 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from xyt_calibration.kinematics import JointLimits, KinematicParameters, UnreachableError
+from xyt_calibration.node_runner import parameter_help, run_node
 from xyt_interfaces.action import MoveJoints, Reference
 from xyt_interfaces.srv import GetControllerInfo
 
@@ -487,31 +485,14 @@ class SimStage(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """Run the simulated stage (parameters: see PARAMETERS or config/sim.yaml)."""
-    argv = sys.argv if argv is None else argv
-    parser = argparse.ArgumentParser(
-        prog="sim_stage",
-        description="Simulated XYTheta micropositioner with the driver's ROS interface. "
-        "Parameters (--ros-args -p name:=value): "
-        + ", ".join(f"{k} [{v[0]!r}]" for k, v in PARAMETERS.items()),
+    return run_node(
+        "sim_stage",
+        "Simulated XYTheta micropositioner with the driver's ROS interface. "
+        + parameter_help(PARAMETERS),
+        SimStage,
+        argv,
+        threads=4,
     )
-    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
-    try:
-        node = SimStage()
-    except Exception as exc:  # noqa: BLE001 - bad parameters end start-up with their reason
-        print(f"sim_stage: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    executor = MultiThreadedExecutor(num_threads=4)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
 
 
 if __name__ == "__main__":

@@ -13,7 +13,6 @@ stamp. Nothing is published before the first tool-tip sample.
 
 from __future__ import annotations
 
-import argparse
 import collections
 import math
 import sys
@@ -22,16 +21,15 @@ from collections.abc import Sequence
 from typing import TypeVar
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Image
 from xyt_calibration.kinematics import PAPER_CAMERA, CameraParameters, robot_to_image
+from xyt_calibration.node_runner import parameter_help, run_node
 
 from xyt_vision.image_convert import array_to_image_fields
 from xyt_vision.render import (
@@ -256,31 +254,14 @@ class SimCamera(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """Run the simulated camera (parameters: see PARAMETERS or config/sim_camera.yaml)."""
-    argv = sys.argv if argv is None else argv
-    parser = argparse.ArgumentParser(
-        prog=NODE_NAME,
-        description=f"Simulated microscope camera: {TOOL_TIP_TOPIC} -> {IMAGE_TOPIC}. "
-        "Parameters (--ros-args -p name:=value): "
-        + "; ".join(f"{k} [{v[0]!r}]: {v[1]}" for k, v in PARAMETERS.items()),
+    return run_node(
+        NODE_NAME,
+        f"Simulated microscope camera: {TOOL_TIP_TOPIC} -> {IMAGE_TOPIC}. "
+        + parameter_help(PARAMETERS),
+        SimCamera,
+        argv,
+        threads=3,
     )
-    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
-    try:
-        node = SimCamera()
-    except Exception as exc:  # noqa: BLE001 - bad parameters end start-up with their reason
-        print(f"{NODE_NAME}: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    executor = MultiThreadedExecutor(num_threads=3)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
 
 
 if __name__ == "__main__":

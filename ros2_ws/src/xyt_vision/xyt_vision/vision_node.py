@@ -16,14 +16,12 @@ under ``use_sim_time``).
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import threading
 import time
 from dataclasses import dataclass
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -32,11 +30,11 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Image
+from xyt_calibration.node_runner import parameter_help, run_node
 from xyt_interfaces.msg import Centroid
 
 from xyt_vision.centroid import (
@@ -346,32 +344,14 @@ class VisionNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """Run the vision node (parameters: see PARAMETERS or config/vision_node.yaml)."""
-    argv = sys.argv if argv is None else argv
-    parser = argparse.ArgumentParser(
-        prog=NODE_NAME,
-        description=f"Microsphere centroid finder: {IMAGE_TOPIC} -> {CENTROID_TOPIC}. "
-        "Parameters (--ros-args -p name:=value): "
-        + "; ".join(f"{k} [{v[0]!r}]: {v[1]}" for k, v in PARAMETERS.items()),
+    return run_node(
+        NODE_NAME,
+        f"Microsphere centroid finder: {IMAGE_TOPIC} -> {CENTROID_TOPIC}. "
+        + parameter_help(PARAMETERS),
+        VisionNode,
+        argv,
+        on_exit=lambda node: node.stop(),
     )
-    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
-    try:
-        node = VisionNode()
-    except Exception as exc:  # noqa: BLE001 - bad parameters end start-up with their reason
-        print(f"{NODE_NAME}: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    executor = MultiThreadedExecutor(num_threads=2)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.stop()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
 
 
 if __name__ == "__main__":
