@@ -164,3 +164,22 @@ def test_nonsensical_parameters_are_refused_at_start_with_the_parameter_named():
         assert "velocity" in proc.output()
     finally:
         proc.stop()
+
+
+def test_a_72_pose_sweep_takes_bench_time_on_the_simulated_clock_and_seconds_of_wall_time(sim):
+    """The self-calibration sweep (72 poses at 5 deg) runs time_scale x faster than the bench."""
+    h, _ = sim
+    handle, client = move(h, 0.0, 0.0, 0.0)
+    assert h.result(handle, timeout=60).status == GoalStatus.STATUS_SUCCEEDED
+    wall0, sim0 = time.monotonic(), h.node.get_clock().now().nanoseconds * 1e-9
+    for k in range(72):
+        goal = MoveJoints.Goal(x=0.0, y=0.0, theta=math.radians(5.0 * k))
+        res = h.result(h.send_goal(client, goal), timeout=60)
+        assert res.status == GoalStatus.STATUS_SUCCEEDED, res.result.message
+        assert res.result.theta == pytest.approx(math.radians(5.0 * k), abs=1e-7)
+    wall = time.monotonic() - wall0
+    simulated = h.node.get_clock().now().nanoseconds * 1e-9 - sim0
+    # each 5 deg step at 45 deg/s plus 50 ms settling, as a bench would take it
+    assert simulated >= 71 * (5.0 / 45.0 + 0.05)
+    assert wall < 60.0  # seconds, not the minutes of simulated time
+    assert simulated / wall == pytest.approx(SCALE, rel=0.35)
