@@ -10,6 +10,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT / "tests"))
+# Without the built workspace the ROS-free modules still import from the source
+# tree (last on the path: an installed workspace wins).
+sys.path += [
+    str(p) for p in sorted((ROOT / "ros2_ws" / "src").glob("xyt_*")) if (p / p.name).is_dir()
+]
 
 from xyt_calibration.ros_domain import claim_domain_id  # noqa: E402
 
