@@ -273,3 +273,13 @@ def test_unidirectional_rig_always_ends_moving_up():
         assert rig.q[:2] == pytest.approx(np.array([x, y]) - 0.5e-6, abs=1e-12)
     assert np.array(readings) == pytest.approx(np.array(targets), abs=1e-12)
     assert uni.extra_moves == 4  # first move, and every move with a decreasing axis
+
+
+def test_unidirectional_rig_keeps_the_target_for_a_quantised_reading():
+    rig = FakeRig(position_sigma=0.0)
+    uni = UnidirectionalRig(rig, margin=5e-6)
+    uni.move(100e-6, 100e-6, 0.0)
+    moves = rig.moves
+    uni.move(100e-6 - 3e-9, 100e-6 + 2e-9, 0.5)  # a reading 3 nm below the target
+    assert rig.moves == moves + 1 and uni.extra_moves == 1  # no pre-move this time
+    assert rig.q[:2] == pytest.approx([100e-6, 100e-6], abs=1e-15)

@@ -191,13 +191,19 @@ class UnidirectionalRig:
     offset instead of an error that depends on the last direction of motion.
     """
 
-    def __init__(self, rig: Rig, margin: float = 5e-6) -> None:
+    def __init__(self, rig: Rig, margin: float = 5e-6, hold: float = 20e-9) -> None:
         self.rig = rig
         self.margin = margin
+        self.hold = hold  # [m] a target this close to the last one is the last one
         self.last: tuple[float, float] | None = None
         self.extra_moves = 0
 
     def move(self, x: float, y: float, theta: float) -> Joints:
+        # Re-commanding a joint reading (quantised, a few nm off the last target) must
+        # not count as a move backwards: keep the last target.
+        if self.last is not None:
+            x = self.last[0] if abs(x - self.last[0]) < self.hold else x
+            y = self.last[1] if abs(y - self.last[1]) < self.hold else y
         if self.margin > 0:
             if self.last is None:
                 pre = (x - self.margin, y - self.margin)

@@ -406,6 +406,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.bag is not None:
         return offline_bag(args)
     graph = None
+    if args.sim and not os.environ.get("XYT_DOMAIN_CLAIMED_BY"):
+        from xyt_calibration.demo import claim_private_domain
+
+        claim_private_domain()  # the simulated graph is ours alone
     # No rclpy signal handler: Ctrl-C must reach us as KeyboardInterrupt with the
     # context still alive, so the goal can be cancelled and its result awaited.
     rclpy.init(args=raw, signal_handler_options=SignalHandlerOptions.NO)
@@ -416,7 +420,10 @@ def main(argv: list[str] | None = None) -> int:
 
             workdir = args.workdir or Path(tempfile.mkdtemp(prefix="xyt-self-calib-"))
             workdir.mkdir(parents=True, exist_ok=True)
-            print(f"starting the simulated graph (time scale {args.time_scale:g}) in {workdir}")
+            print(
+                f"starting the simulated graph (time scale {args.time_scale:g}, ROS domain "
+                f"{os.environ.get('ROS_DOMAIN_ID', '0')}) in {workdir}"
+            )
             graph = SimGraph(
                 time_scale=args.time_scale, params=sim_params(workdir), log_dir=workdir / "logs"
             )
