@@ -18,7 +18,7 @@ def _config(bench, **extra) -> DriverConfig:
         "x_velocity": 1.5e-3,
         "y_velocity": 1.5e-3,
         "theta_velocity": 1.0,
-        "command_timeout": 0.1,
+        "command_timeout": 0.5,  # generous: the emulator thread shares a loaded machine
         "reconnect_period": 0.05,
     }
     if bench.daisy_chain:

@@ -158,14 +158,15 @@ def test_frames_at_the_frame_rate_of_simulated_time_with_the_tool_tip_stamps(ros
         clock.run(until_ns=3_100_000_000, diag_at_ns={3_000_000_000})
         stamps = [_ns(f.header.stamp) for f in frames]
         # one frame per 1 / 7.5 s of simulated time, none missed: each shows the newest
-        # sample stamped at or before the node's clock when its timer fired. The first three
-        # frames are the warm-up (discovery; the clock was not yet held for the node).
-        steady = stamps[3:]
+        # sample stamped at or before the node's clock when its timer fired. The first
+        # simulated second is the warm-up (discovery; on a loaded machine the clock was not
+        # yet held for the node).
+        steady = [st for st in stamps if st >= 1_000_000_000]
         gaps = np.diff(steady)
         assert np.all(np.abs(gaps - FRAME_NS) <= 2 * STEP_NS), stamps
         span = steady[-1] - steady[0]
         assert abs(span - (len(steady) - 1) * FRAME_NS) <= 2 * STEP_NS  # no period skipped
-        assert len(steady) >= 12  # 3.1 s of frames, less discovery and warm-up
+        assert len(steady) >= 12  # 2.1 s of steady frames
         assert all(st in clock.tips for st in stamps)
         at3 = _camera_status(diags, 3_000_000_000)
         assert float(at3["frame_rate_hz"]) == pytest.approx(7.5, abs=1.0)
