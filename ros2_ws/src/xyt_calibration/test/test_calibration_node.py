@@ -32,6 +32,7 @@ from action_msgs.msg import GoalStatus  # noqa: E402
 from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
 from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from xyt_calibration.calibration_store import read_calibration  # noqa: E402
@@ -44,7 +45,7 @@ from xyt_calibration.kinematics import (  # noqa: E402
     robot_to_image,
     tool_tip_position,
 )
-from xyt_calibration.self_calib import CalibrationClient  # noqa: E402
+from xyt_calibration.self_calib import CalibrationClient, Spinner  # noqa: E402
 from xyt_calibration.sim_graph import SimGraph  # noqa: E402
 from xyt_interfaces.msg import Calibration as CalibrationMsg  # noqa: E402
 from xyt_interfaces.msg import Measurement  # noqa: E402
@@ -107,14 +108,21 @@ def sim(tmp_path_factory):
     if own_default_context:
         rclpy.init()  # SimGraph.wait_ready spins on the default context's executor
     graph = SimGraph(time_scale=TIME_SCALE, params=params, log_dir=work / "logs")
-    ros = None
+    ros = spinner = None
     try:
         graph.start()
         graph.wait_ready(timeout=120.0)
         ros = RosHarness("calibration_node_test", use_sim_time=True)
         measurements = ros.collect(Measurement, "/xyt_calibration/measurements", 500)
-        yield Sim(graph, ros, CalibrationClient(ros.node), read_truth(ros.node), work, measurements)
+        # The action client on its own node and single-threaded spinner, as in self_calib.
+        client_node = Node("calibration_node_test_client", context=ros.context)
+        spinner = Spinner(client_node)
+        client = CalibrationClient(client_node)
+        yield Sim(graph, ros, client, read_truth(ros.node), work, measurements)
     finally:
+        if spinner is not None:
+            spinner.stop()
+            client_node.destroy_node()
         if ros is not None:
             ros.close()
         graph.stop()

@@ -375,7 +375,6 @@ def run_demo(
 ) -> tuple[dict[str, StepOutcome], dict[str, float], Path, Path]:
     """Bring up the graph, run every step; returns (steps, truth, report path, workdir)."""
     import rclpy
-    from rclpy.executors import MultiThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
@@ -384,6 +383,7 @@ def run_demo(
         ACTIONS,
         CalibrationClient,
         ProgressBar,
+        Spinner,
         feedback_detail,
         sim_params,
     )
@@ -402,7 +402,7 @@ def run_demo(
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     graph = SimGraph(time_scale=config.time_scale, params=params, log_dir=workdir / "logs")
     steps: dict[str, StepOutcome] = {}
-    node = executor = None
+    node = spinner = None
     try:
         say(
             f"starting the simulated graph (time scale {config.time_scale:g}, ROS domain "
@@ -414,9 +414,7 @@ def run_demo(
             f"xyt_demo_{os.getpid()}",
             parameter_overrides=[Parameter("use_sim_time", value=True)],
         )
-        executor = MultiThreadedExecutor(num_threads=3)
-        executor.add_node(node)
-        threading.Thread(target=executor.spin, daemon=True).start()
+        spinner = Spinner(node)
         observer = GraphObserver(node)
         truth = read_truth(node)
         client = CalibrationClient(node)
@@ -463,8 +461,8 @@ def run_demo(
         report = combined_report(workdir / "reports", truth, steps)
         return steps, truth, report, workdir
     finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=2.0)
+        if spinner is not None:
+            spinner.stop()
         if node is not None:
             node.destroy_node()
         graph.stop()

@@ -111,6 +111,42 @@ class CalibrationClient:
         return response.status, response.result
 
 
+class Spinner:
+    """Spin one node in a background thread with a single-threaded executor.
+
+    One thread waits, takes and executes, so responses and their bookkeeping never
+    race (the goal sends from other threads are serialised by SafeActionClient);
+    an exception in a callback is reported and spinning goes on, instead of
+    silently ending the executor.
+    """
+
+    def __init__(self, node: Any, context: Any = None) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.node = node
+        self.executor = SingleThreadedExecutor(context=context or node.context)
+        self.executor.add_node(node)
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="xyt-client-spin", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        import rclpy
+
+        while not self._stop.is_set() and rclpy.ok(context=self.executor.context):
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except Exception as exc:  # noqa: BLE001 - keep spinning, say what happened
+                if self._stop.is_set() or not rclpy.ok(context=self.executor.context):
+                    break
+                print(f"self_calib: callback failed: {exc!r}", file=sys.stderr)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=2.0)
+        self.executor.shutdown(timeout_sec=1.0)
+
+
 class ProgressBar:
     """A one-line progress bar on stderr (plain lines when stderr is not a terminal)."""
 
@@ -413,7 +449,7 @@ def main(argv: list[str] | None = None) -> int:
     # No rclpy signal handler: Ctrl-C must reach us as KeyboardInterrupt with the
     # context still alive, so the goal can be cancelled and its result awaited.
     rclpy.init(args=raw, signal_handler_options=SignalHandlerOptions.NO)
-    executor = spinner = node = None
+    spinner = node = None
     try:
         if args.sim:
             from xyt_calibration.sim_graph import GraphError, SimGraph
@@ -433,14 +469,10 @@ def main(argv: list[str] | None = None) -> int:
             except GraphError as exc:
                 print(f"self_calib: {exc}", file=sys.stderr)
                 return EXIT_FAILED
-        from rclpy.executors import MultiThreadedExecutor
         from rclpy.node import Node
 
         node = Node(f"self_calib_{os.getpid()}")
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
+        spinner = Spinner(node)
         client = CalibrationClient(node)
         goal = build_goal(client, args)
         return run_goal(client, args.command, goal, args.timeout)
@@ -450,8 +482,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return EXIT_CANCELLED
     finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=2.0)
+        if spinner is not None:
+            spinner.stop()
         if node is not None:
             node.destroy_node()
         if rclpy.ok():
