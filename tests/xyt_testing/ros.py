@@ -72,10 +72,17 @@ class RosHarness:
         self._thread.start()
 
     def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - shutdown races end the spin
-            pass
+        """Spin until close(); an exception from a callback is printed, not fatal."""
+        from xyt_calibration.node_runner import spin
+
+        while self.context.ok():
+            try:
+                spin(self.executor)
+                return
+            except Exception as exc:  # noqa: BLE001 - keep serving the test
+                if not self.context.ok():
+                    return
+                print(f"RosHarness: callback raised {exc!r}; spinning on", file=sys.stderr)
 
     # -- topics ----------------------------------------------------------------
     def collect(self, msg_type: type, topic: str, qos: QoSProfile | int = 10) -> list[Any]:

@@ -186,6 +186,25 @@ def test_self_calibration_matches_the_truth(sim):
     sim.results["self"] = result
 
 
+def test_self_calibration_session_bag_reidentifies_to_the_live_result(sim):
+    """Issue 7: the sequence was recorded as a rosbag2 bag; offline identification from
+    it (same seed) gives the parameters of the live run."""
+    if "self" not in sim.results:
+        pytest.skip("needs the self-calibration of the test above")
+    from xyt_calibration.bag import BagReader
+    from xyt_calibration.bag_dataset import reidentify_from_bag
+
+    live = sim.results["self"]
+    bag = Path(live.message.rsplit("(session bag: ", 1)[1].rstrip(")"))
+    with BagReader(bag) as reader:
+        topics = reader.topics
+        assert topics["/xyt_calibration/measurements"].message_count == 8
+        assert topics["/xyt/joint_states"].message_count > 0
+    offline = reidentify_from_bag(bag, seed=3, method="self")
+    for name in ("gamma", "length", "tau"):
+        assert offline.value(name) == pytest.approx(getattr(live.calibration, name), rel=1e-9)
+
+
 def test_classical_calibration_matches_the_truth(sim):
     status, result, feedback = sim.run("classical", measurements=100, seed=5, apply=False)
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message

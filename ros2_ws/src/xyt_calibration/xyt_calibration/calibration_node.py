@@ -18,7 +18,6 @@ reason (unreachable point, sphere out of view, vision silent, driver abort).
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import threading
@@ -37,7 +36,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -170,6 +168,12 @@ PARAMETERS: dict[str, tuple[Any, str, float | None]] = {
     "validation_approach": (30e-6, "[m] approach offset before each ISO 9283 point", 0.0),
     "classical_centre_x": (300e-6, "[m] X joint of the classical squares' centre", None),
     "classical_centre_y": (210e-6, "[m] Y joint of the classical squares' centre", None),
+    "record_sessions": (
+        True,
+        "record each sequence's topics in a rosbag2 bag by its dataset",
+        None,
+    ),
+    "record_images": (False, "also record /camera/image_raw in the session bags", None),
 }
 _PATH_PARAMS = ("store_dir", "data_dir", "report_dir")
 
@@ -520,6 +524,10 @@ class CalibrationNode(Node):
             if name not in PARAMETERS:
                 continue
             default, _, minimum = PARAMETERS[name]
+            if isinstance(default, bool):
+                if not isinstance(value, bool):
+                    problems.append(f"parameter '{name}' must be true or false, got {value!r}")
+                continue
             if isinstance(default, str):
                 if not isinstance(value, str) or not value.strip():
                     problems.append(f"parameter '{name}' must be a non-empty path, got {value!r}")
@@ -745,6 +753,7 @@ class CalibrationNode(Node):
                     self._busy = label
             if busy is not None:
                 return self._end(goal_handle, result, "abort", f"refused: {busy} is running")
+            recorder = self._start_recording(label, goal_handle.request)
             try:
                 return execute(goal_handle, result)
             except Refused as exc:
@@ -760,10 +769,41 @@ class CalibrationNode(Node):
                 self.stop_stages()
                 return self._end(goal_handle, result, "abort", f"internal error: {exc!r}")
             finally:
+                if recorder is not None:
+                    self._stop_recording(recorder, result)
                 with self._busy_lock:
                     self._busy = None
 
         return run
+
+    def _start_recording(self, label: str, goal: Any) -> Any:
+        """A rosbag2 bag of the session's topics beside the dataset (record_sessions)."""
+        if not self.p["record_sessions"] or label == "MoveToolTip":
+            return None
+        from xyt_calibration.record_session import SessionRecorder
+
+        directory = self._dir("data_dir")
+        directory.mkdir(parents=True, exist_ok=True)
+        path = directory / f"{_utc_slug()}-{label.lower()}-bag"
+        try:
+            recorder = SessionRecorder(self, path, images=self.p["record_images"])
+            recorder.set_metadata("sequence", label)
+            if hasattr(goal, "seed"):
+                recorder.set_metadata("seed", int(goal.seed))
+            return recorder.start()
+        except Exception as exc:  # noqa: BLE001 - a sequence runs without its bag, and says so
+            self.get_logger().error(f"session recording to {path} could not start: {exc}")
+            return None
+
+    def _stop_recording(self, recorder: Any, result: Any) -> None:
+        try:
+            report = recorder.stop(quiet=0.05)
+        except Exception as exc:  # noqa: BLE001 - the dataset CSV still holds every sample
+            self.get_logger().error(f"session recording failed: {exc}")
+            return
+        self.get_logger().info(report.summary())
+        if hasattr(result, "message"):
+            result.message = f"{result.message} (session bag: {report.path})".lstrip()
 
     def _end(self, goal_handle: Any, result: Any, how: str, message: str) -> Any:
         result.message = message
@@ -1527,32 +1567,16 @@ def _attach(
 
 def main(argv: list[str] | None = None) -> int:
     """Run the calibration node (parameters: see PARAMETERS, or --help)."""
-    argv = list(sys.argv if argv is None else argv)
-    parser = argparse.ArgumentParser(
-        prog="calibration_node",
-        description="xyt calibration node: scale, self and classical calibration, ISO 9283 "
-        "validation, kinematics services. ROS parameters: "
-        + "; ".join(f"{k} [{v[0]!r}]: {v[1]}" for k, v in PARAMETERS.items()),
+    from xyt_calibration.node_runner import parameter_help, run_node
+
+    return run_node(
+        "calibration_node",
+        "xyt calibration node: scale, self and classical calibration, ISO 9283 "
+        "validation, kinematics services. " + parameter_help(PARAMETERS),
+        CalibrationNode,
+        argv,
+        threads=8,
     )
-    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
-    node = None
-    try:
-        node = CalibrationNode()
-        executor = MultiThreadedExecutor(num_threads=8)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f"calibration_node: {exc}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
 
 
 if __name__ == "__main__":

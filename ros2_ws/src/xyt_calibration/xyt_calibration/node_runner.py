@@ -17,11 +17,33 @@ from typing import Any
 EXIT_BAD_PARAMETERS = 2
 
 
-def parameter_help(parameters: Mapping[str, tuple[Any, str]]) -> str:
-    """A `--help` paragraph listing `name [default]: description` for each ROS parameter."""
+def parameter_help(parameters: Mapping[str, tuple[Any, ...]]) -> str:
+    """A `--help` paragraph listing `name [default]: description` for each ROS parameter.
+
+    `parameters` maps a name to (default, description, ...).
+    """
     return "Parameters (--ros-args -p name:=value, or --params-file FILE): " + "; ".join(
-        f"{name} [{default!r}]: {text}" for name, (default, text) in parameters.items()
+        f"{name} [{spec[0]!r}]: {spec[1]}" for name, spec in parameters.items()
     )
+
+
+def spin(executor: Any) -> None:
+    """`executor.spin()` that survives rclpy's destroy race.
+
+    rclpy (Jazzy) raises InvalidHandle out of `spin()` when a subscription (or
+    its event handler) is destroyed while another executor thread is building
+    its wait set; the executor itself is intact, so spinning simply resumes.
+    """
+    import rclpy
+    from rclpy.exceptions import InvalidHandle
+
+    while True:
+        try:
+            executor.spin()
+            return
+        except InvalidHandle:
+            if not rclpy.ok(context=executor.context):
+                return
 
 
 def run_node(
@@ -55,7 +77,7 @@ def run_node(
     executor = MultiThreadedExecutor(num_threads=threads)
     executor.add_node(node)
     try:
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
