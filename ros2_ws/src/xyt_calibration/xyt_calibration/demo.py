@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from xyt_calibration.ros_domain import claim_domain_id
+
 #: Paper figures (Tables II, III; §III-A; Figs. 11, 12) for the printed tables.
 PAPER = {
     "self": {"gamma": -0.0096, "length": 86.9e-6, "tau": 4.310},
@@ -184,43 +186,6 @@ def encoder_frame_truth(truth: dict[str, float]) -> dict[str, float]:
     out["u0"] = truth["u0"] - float(shift[0])
     out["v0"] = truth["v0"] - float(shift[1])
     return out
-
-
-# -- a private ROS domain for a simulated graph ------------------------------------------------
-
-_DOMAIN_LOCKS: list[int] = []
-
-
-def claim_private_domain() -> int:
-    """Claim a ROS_DOMAIN_ID no other simulated graph on this machine uses, and export it.
-
-    The simulated graph's names (/xyt/move_joints, /camera/image_raw, ...) are
-    those of a real one: two graphs on one domain drive each other's stages and
-    mix their centroids. Domains 1..101 are claimed with an exclusive flock on
-    `<tmp>/xyt-ros-domains/<id>.lock`, the scheme the test suite uses, held until
-    this process ends; discovery is kept on localhost. Returns the domain.
-    """
-    import fcntl
-
-    if _DOMAIN_LOCKS:
-        return int(os.environ["ROS_DOMAIN_ID"])
-    lock_dir = Path(tempfile.gettempdir()) / "xyt-ros-domains"
-    lock_dir.mkdir(exist_ok=True)
-    first, last = 1, 101
-    start = first + os.getpid() % (last - first + 1)
-    for k in range(last - first + 1):
-        domain = first + (start - first + k) % (last - first + 1)
-        fd = os.open(lock_dir / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        _DOMAIN_LOCKS.append(fd)
-        os.environ["ROS_DOMAIN_ID"] = str(domain)
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        return domain
-    raise RuntimeError(f"no free ROS domain id in {first}..{last} (locks in {lock_dir})")
 
 
 # -- tables ------------------------------------------------------------------------------------
@@ -392,7 +357,7 @@ def run_demo(
     workdir = config.workdir or Path(tempfile.mkdtemp(prefix="xyt-demo-"))
     workdir.mkdir(parents=True, exist_ok=True)
     if config.private_domain:
-        claim_private_domain()
+        claim_domain_id()  # the simulated graph must never reach a real bench
     params = sim_params(workdir)
     for node_name, values in config.graph_params.items():
         params.setdefault(node_name, {}).update(values)

@@ -442,10 +442,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.bag is not None:
         return offline_bag(args)
     graph = None
-    if args.sim and not os.environ.get("XYT_DOMAIN_CLAIMED_BY"):
-        from xyt_calibration.demo import claim_private_domain
+    if args.sim:
+        from xyt_calibration.ros_domain import claim_domain_id
 
-        claim_private_domain()  # the simulated graph is ours alone
+        claim_domain_id()  # the simulated graph is ours alone: it never reaches a real bench
     # No rclpy signal handler: Ctrl-C must reach us as KeyboardInterrupt with the
     # context still alive, so the goal can be cancelled and its result awaited.
     rclpy.init(args=raw, signal_handler_options=SignalHandlerOptions.NO)
