@@ -18,12 +18,12 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rclpy.action import ActionClient
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
+from xyt_calibration.rclpy_fixes import SafeActionClient
 from xyt_calibration.ros_domain import claim_domain_id
 
 DEFAULT_TIMEOUT = 30.0
@@ -73,7 +73,7 @@ class RosHarness:
 
     def _spin(self) -> None:
         """Spin until close(); an exception from a callback is printed, not fatal."""
-        from xyt_calibration.node_runner import spin
+        from xyt_calibration.rclpy_fixes import spin
 
         while self.context.ok():
             try:
@@ -131,16 +131,16 @@ class RosHarness:
 
     def action_client(
         self, action_type: type, name: str, timeout: float = DEFAULT_TIMEOUT
-    ) -> ActionClient:
+    ) -> SafeActionClient:
         """An action client whose server is known to be up."""
-        client = ActionClient(self.node, action_type, name)
+        client = SafeActionClient(self.node, action_type, name)
         if not client.wait_for_server(timeout_sec=timeout):
             raise WaitTimeout(f"action server {name} not available within {timeout:.0f} s")
         return client
 
     def send_goal(
         self,
-        client: ActionClient,
+        client: SafeActionClient,
         goal: Any,
         timeout: float = DEFAULT_TIMEOUT,
         feedback: Callable[[Any], None] | None = None,

@@ -34,7 +34,7 @@ import rclpy
 from action_msgs.msg import GoalStatus
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -107,6 +107,7 @@ from xyt_calibration.procedures import (
     validation_joints,
     zeta_from_jacobian,
 )
+from xyt_calibration.rclpy_fixes import SafeActionClient
 from xyt_calibration.report import RunReport, ValidationSummary, format_parameter
 from xyt_calibration.sequences import (
     RobotFrameProbe,
@@ -249,37 +250,6 @@ def _kinematics(cal: Calibration) -> KinematicParameters:
 
 def _camera(cal: Calibration) -> CameraParameters:
     return CameraParameters(cal.scale, cal.zeta, cal.u0, cal.v0)
-
-
-class SafeActionClient(ActionClient):
-    """rclpy's ActionClient with its request bookkeeping serialised.
-
-    In Jazzy's rclpy, `send_goal_async` sends the request *before* it registers the
-    sequence number, so with a multi-threaded executor the response can be
-    processed in between and is dropped ("Ignoring unexpected goal response"),
-    leaving the future pending forever; the same holds for result and cancel
-    requests. Sending and processing under one lock closes the gap.
-    """
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self._xyt_lock = threading.RLock()
-
-    def send_goal_async(self, *args: Any, **kwargs: Any) -> Any:
-        with self._xyt_lock:
-            return super().send_goal_async(*args, **kwargs)
-
-    def _cancel_goal_async(self, goal_handle: Any) -> Any:
-        with self._xyt_lock:
-            return super()._cancel_goal_async(goal_handle)
-
-    def _get_result_async(self, goal_handle: Any) -> Any:
-        with self._xyt_lock:
-            return super()._get_result_async(goal_handle)
-
-    async def execute(self, taken_data: Any) -> None:
-        with self._xyt_lock:
-            await super().execute(taken_data)
 
 
 class Refused(Exception):  # noqa: N818 - the goal is refused, not an error of the node

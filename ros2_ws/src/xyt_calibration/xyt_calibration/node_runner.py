@@ -27,25 +27,6 @@ def parameter_help(parameters: Mapping[str, tuple[Any, ...]]) -> str:
     )
 
 
-def spin(executor: Any) -> None:
-    """`executor.spin()` that survives rclpy's destroy race.
-
-    rclpy (Jazzy) raises InvalidHandle out of `spin()` when a subscription (or
-    its event handler) is destroyed while another executor thread is building
-    its wait set; the executor itself is intact, so spinning simply resumes.
-    """
-    import rclpy
-    from rclpy.exceptions import InvalidHandle
-
-    while True:
-        try:
-            executor.spin()
-            return
-        except InvalidHandle:
-            if not rclpy.ok(context=executor.context):
-                return
-
-
 def run_node(
     prog: str,
     description: str,
@@ -63,6 +44,8 @@ def run_node(
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+
+    from xyt_calibration.rclpy_fixes import spin
 
     args = list(sys.argv if argv is None else argv)
     parser = argparse.ArgumentParser(prog=prog, description=description)

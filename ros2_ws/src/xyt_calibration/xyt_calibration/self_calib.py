@@ -52,7 +52,7 @@ class CalibrationClient:
     def __init__(self, node: Any, server_timeout: float = 30.0) -> None:
         from xyt_interfaces import action
 
-        from xyt_calibration.calibration_node import SafeActionClient
+        from xyt_calibration.rclpy_fixes import SafeActionClient
 
         self.node = node
         self.server_timeout = server_timeout

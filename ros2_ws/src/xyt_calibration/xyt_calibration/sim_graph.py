@@ -143,7 +143,6 @@ class SimGraph:
     def wait_ready(self, timeout: float = 60.0) -> None:
         """Wait until joint states, centroids and (if started) the calibration node are up."""
         import rclpy
-        from rclpy.action import ActionClient
         from rclpy.context import Context
         from rclpy.node import Node
         from sensor_msgs.msg import JointState
@@ -166,7 +165,9 @@ class SimGraph:
         if "calibration_node" in self.nodes:
             from xyt_interfaces.action import SelfCalibrate
 
-            client = ActionClient(node, SelfCalibrate, "/xyt_calibration/self_calibrate")
+            from xyt_calibration.rclpy_fixes import SafeActionClient
+
+            client = SafeActionClient(node, SelfCalibrate, "/xyt_calibration/self_calibrate")
         deadline = time.monotonic() + timeout
         try:
             while True:
