@@ -41,6 +41,9 @@ def sim():
             "repeatability": 0.0,
             "angular_repeatability": 0.0,
             "backlash": 0.0,
+            # slow linear axes, so a cancelled 5 mm move is still running seconds of
+            # wall time later, even on a loaded machine
+            "velocity": 1.0e-4,
         },
     )
     harness = RosHarness("sim_stage_test", use_sim_time=True)
@@ -107,7 +110,7 @@ def test_invalid_goals_are_refused_with_a_reason(sim, goal, reason):
 
 def test_cancel_stops_the_stage_and_a_second_goal_is_refused(sim):
     h, _ = sim
-    handle, client = move(h, 5e-3, 0.0, 0.0)  # 5 s of simulated motion
+    handle, client = move(h, 5e-3, 0.0, 0.0)  # 50 s of simulated motion, 5 s of wall time
     second = h.send_goal(client, MoveJoints.Goal(x=0.0, y=0.0, theta=0.0))
     res2 = h.result(second)
     assert res2.status == GoalStatus.STATUS_ABORTED and "another move" in res2.result.message
