@@ -4,6 +4,11 @@ One home for what each executable otherwise repeats: `--help` answered
 without a ROS graph, a node whose constructor refuses bad parameters ending
 start-up with exit code 2 and a one-line reason, a multi-threaded executor, and a
 clean shutdown on Ctrl-C or an external shutdown.
+
+Nodes whose callbacks never block (a timer and a subscription or two) spin on a
+single-threaded executor: in Jazzy's rclpy the multi-threaded executor costs
+about ten times the CPU per callback, and with /clock at 200 Hz that overhead
+alone took 40 % of a core in sim_camera (measured; see docs/development.md).
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ def run_node(
     argv: Sequence[str] | None = None,
     *,
     threads: int = 2,
+    single_threaded: bool = False,
     on_exit: Callable[[Any], None] | None = None,
 ) -> int:
     """Parse `--help`, build the node, spin it until Ctrl-C; return the exit code.
@@ -41,9 +47,15 @@ def run_node(
     `make_node` raising any exception (bad parameters, a port that cannot be
     opened) ends start-up with its message and exit code 2, never a traceback.
     `on_exit(node)` runs before the node is destroyed (stop stages, close files).
+    `single_threaded` spins a SingleThreadedExecutor (callbacks that never block),
+    else a MultiThreadedExecutor of `threads` threads.
     """
     import rclpy
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+    from rclpy.executors import (
+        ExternalShutdownException,
+        MultiThreadedExecutor,
+        SingleThreadedExecutor,
+    )
 
     from xyt_calibration.rclpy_fixes import spin
 
@@ -57,7 +69,9 @@ def run_node(
         print(f"{prog}: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return EXIT_BAD_PARAMETERS
-    executor = MultiThreadedExecutor(num_threads=threads)
+    executor = (
+        SingleThreadedExecutor() if single_threaded else MultiThreadedExecutor(num_threads=threads)
+    )
     executor.add_node(node)
     try:
         spin(executor)

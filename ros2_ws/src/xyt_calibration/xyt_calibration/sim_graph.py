@@ -144,12 +144,15 @@ class SimGraph:
         """Wait until joint states, centroids and (if started) the calibration node are up."""
         import rclpy
         from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
         from sensor_msgs.msg import JointState
 
         context = Context()
         rclpy.init(context=context)
         node = Node("sim_graph_probe", context=context)
+        executor = SingleThreadedExecutor(context=context)  # not the global one: own context
+        executor.add_node(node)
         seen: dict[str, threading.Event] = {"joint states": threading.Event()}
         node.create_subscription(
             JointState, "/xyt/joint_states", lambda _m: seen["joint states"].set(), 1
@@ -172,7 +175,7 @@ class SimGraph:
         try:
             while True:
                 self.check_alive()
-                rclpy.spin_once(node, timeout_sec=0.1)
+                executor.spin_once(timeout_sec=0.1)
                 missing = [what for what, event in seen.items() if not event.is_set()]
                 if client is not None and not client.server_is_ready():
                     missing.append("calibration node")
@@ -186,6 +189,7 @@ class SimGraph:
         finally:
             if client is not None:
                 client.destroy()
+            executor.shutdown()
             node.destroy_node()
             rclpy.shutdown(context=context)
 

@@ -194,7 +194,11 @@ class SimulatedStage:
 
     def on_target(self, t: float) -> bool:
         """True when every axis has stopped and settled."""
-        return all(t >= axis.end_time + self.settle_s for axis in self._axes)
+        return t >= self.settled_at()
+
+    def settled_at(self) -> float:
+        """Simulated time [s] at which every axis has stopped and settled (inf: stuck)."""
+        return max(axis.end_time for axis in self._axes) + self.settle_s
 
     def tool_tip(self, t: float) -> np.ndarray:
         """True tool tip in the robot frame [m] at time t (eq. 1 plus drift)."""

@@ -20,10 +20,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.clock import Clock, ClockType
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.time import Time as RosTime
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -37,7 +37,10 @@ from xyt_driver.sim_model import AXES, JOINT_NAMES, SimulatedStage, StageNoise
 # name -> (default, description); every one is validated in _validate()
 PARAMETERS: dict[str, tuple[object, str]] = {
     "time_scale": (1.0, "simulated seconds per real second (with publish_clock)"),
-    "publish_clock": (False, "publish /clock (simulated time) from this node"),
+    "publish_clock": (
+        False,
+        "publish /clock (simulated time); the node itself then runs on it (no use_sim_time)",
+    ),
     "clock_rate": (200.0, "[Hz, real time] rate of /clock, ground truth and the physics tick"),
     "publish_rate": (50.0, "[Hz, simulated time] joint state rate"),
     "true_gamma": (-0.0096, "[rad] true gamma (paper Table II)"),
@@ -70,6 +73,8 @@ PARAMETERS: dict[str, tuple[object, str]] = {
     "fault_stuck_axis": ("", "fault injection: 'x', 'y' or 'theta' never reaches target"),
 }
 RUNTIME = {"fault_abort_next_move", "fault_stuck_axis", "drift_x", "drift_y"}
+FEEDBACK_PERIOD = 0.05  # [s, simulated] MoveJoints feedback interval
+CANCEL_POLL = 0.02  # [s, wall] longest a running move goes without looking at cancel
 
 
 class SimStage(Node):
@@ -110,31 +115,39 @@ class SimStage(Node):
         self.referenced = [bool(p["start_referenced"])] * 3
         self._goal_active = False
         self._stop_event = threading.Event()
+        if p["publish_clock"] and self.get_parameter("use_sim_time").value:
+            # The node's clock is the simulated clock it publishes, set on each tick
+            # (below): use_sim_time would also subscribe it to its own /clock, 200
+            # executor callbacks a second that delay every goal and service answer.
+            done = self.set_parameters([Parameter("use_sim_time", value=False)])[0]
+            if not done.successful:
+                raise ValueError(f"cannot drive the node's own clock: {done.reason}")
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         # simulated time: epoch-like start, advancing time_scale x real time
         self._wall0 = time.monotonic()
         self._sim0 = time.time()
         group = ReentrantCallbackGroup()
-        self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.joint_pub = self.create_publisher(JointState, "/xyt/joint_states", 10)
         self.truth_pub = self.create_publisher(PointStamped, "/xyt/sim/ground_truth/tool_tip", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.clock_pub = (
             self.create_publisher(ClockMsg, "/clock", 10) if p["publish_clock"] else None
         )
+        if self.clock_pub is not None:
+            self.get_clock()._set_ros_time_is_active(True)  # noqa: SLF001 - as TimeSource does
+            self.get_clock().set_ros_time_override(RosTime(nanoseconds=int(self.now_s() * 1e9)))
         self._last_js = -math.inf
         self._last_diag = -math.inf
         self._js_count = 0
         self._js_rate = 0.0
         self._rate_window = (self.now_s(), 0)
-        # one tick at a time: /clock must never go backwards
-        self.create_timer(
-            1.0 / p["clock_rate"],
-            self._tick,
-            callback_group=MutuallyExclusiveCallbackGroup(),
-            clock=self._wall_clock,
-        )
+        # The physics tick runs in a thread of its own, not on an executor timer: at
+        # clock_rate (200 Hz) the executor's per-callback overhead would take most of
+        # the process's GIL and delay every goal and service answer by tens of ms.
+        # One thread also means /clock can never go backwards.
+        self._halt = threading.Event()
+        self._ticker = threading.Thread(target=self._tick_loop, name="sim_stage_tick", daemon=True)
         ActionServer(
             self,
             MoveJoints,
@@ -162,6 +175,7 @@ class SimStage(Node):
             f"tau={p['true_tau']:.4f} rad; time_scale={p['time_scale']:g}"
             + (" (publishing /clock)" if p["publish_clock"] else "")
         )
+        self._ticker.start()
 
     # -- parameters -------------------------------------------------------------
     @staticmethod
@@ -246,10 +260,13 @@ class SimStage(Node):
             return self._sim0 + (time.monotonic() - self._wall0) * self.p["time_scale"]
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def _scale(self) -> float:
+        """Simulated seconds per wall second."""
+        return self.p["time_scale"] if self.clock_pub is not None else 1.0
+
     def sim_sleep(self, seconds: float) -> None:
         """Sleep for `seconds` of simulated time (woken early by /xyt/stop)."""
-        scale = self.p["time_scale"] if self.clock_pub is not None else 1.0
-        self._stop_event.wait(max(0.0, seconds) / scale)
+        self._stop_event.wait(max(0.0, seconds) / self._scale())
 
     @staticmethod
     def _stamp(t: float) -> TimeMsg:
@@ -257,6 +274,30 @@ class SimStage(Node):
         return TimeMsg(sec=int(sec), nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
 
     # -- periodic ---------------------------------------------------------------
+    def _tick_loop(self) -> None:
+        """Call `_tick` every 1 / clock_rate s of wall time until `destroy_node`."""
+        period = 1.0 / self.p["clock_rate"]
+        due = time.monotonic()
+        while not self._halt.is_set():
+            try:
+                self._tick()
+            except Exception as exc:  # noqa: BLE001 - the context went away under us
+                if self._halt.is_set() or not self.context.ok():
+                    return
+                self.get_logger().error(f"physics tick failed: {exc!r}")
+            due += period
+            late = time.monotonic() - due
+            if late > period:  # fell behind (a loaded machine): skip, do not burst
+                due += late
+            self._halt.wait(max(0.0, due - time.monotonic()))
+
+    def destroy_node(self) -> None:
+        """Stop the physics tick, then destroy the node."""
+        self._halt.set()
+        if self._ticker.is_alive():
+            self._ticker.join(timeout=2.0)
+        super().destroy_node()
+
     def _tick(self) -> None:
         """Physics tick: /clock, joint states (at publish_rate), ground truth, diagnostics."""
         joint_state = None
@@ -272,6 +313,7 @@ class SimStage(Node):
                 joint_state.velocity = [float(v) for v in self.stage.joint_velocities(t)]
                 self._js_count += 1
         if self.clock_pub is not None:
+            self.get_clock().set_ros_time_override(RosTime(nanoseconds=int(round(t * 1e9))))
             self.clock_pub.publish(ClockMsg(clock=self._stamp(t)))
         if joint_state is not None:
             self.joint_pub.publish(joint_state)
@@ -404,7 +446,7 @@ class SimStage(Node):
                         self._fill_joints(result)
                         self._goal_active = False
                         break
-                    send_feedback = now - last_feedback >= 0.05
+                    send_feedback = now - last_feedback >= FEEDBACK_PERIOD
                     if send_feedback:
                         last_feedback = now
                         self._fill_joints(feedback)
@@ -412,9 +454,12 @@ class SimStage(Node):
                         feedback.remaining = (
                             max(abs(a - b) for a, b in zip(target, here, strict=True)) / distance
                         )
+                    # sleep until on target or the next feedback (simulated s), but
+                    # look at cancel requests at least every CANCEL_POLL s of wall time
+                    nap = min(self.stage.settled_at(), last_feedback + FEEDBACK_PERIOD) - now
                 if send_feedback:
                     handle.publish_feedback(feedback)
-                self._stop_event.wait(0.005)
+                self._stop_event.wait(min(max(nap / self._scale(), 0.0005), CANCEL_POLL))
         finally:
             with self._lock:
                 self._goal_active = False

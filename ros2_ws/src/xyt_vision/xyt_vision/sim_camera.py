@@ -172,7 +172,7 @@ class SimCamera(Node):
         self.image_pub = self.create_publisher(Image, IMAGE_TOPIC, IMAGE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         tip_qos = QoSProfile(
-            depth=10,
+            depth=50,  # 250 ms at 200 Hz: samples wait in the queue while a frame renders
             reliability=qos_profile_sensor_data.reliability,
             durability=qos_profile_sensor_data.durability,
         )
@@ -260,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
         + parameter_help(PARAMETERS),
         SimCamera,
         argv,
-        threads=3,
+        single_threaded=True,
     )
 
 

@@ -350,6 +350,7 @@ def main(argv: list[str] | None = None) -> int:
         + parameter_help(PARAMETERS),
         VisionNode,
         argv,
+        single_threaded=True,  # frames are processed on the worker thread
         on_exit=lambda node: node.stop(),
     )
 
