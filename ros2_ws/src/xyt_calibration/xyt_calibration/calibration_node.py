@@ -107,7 +107,7 @@ from xyt_calibration.procedures import (
     validation_joints,
     zeta_from_jacobian,
 )
-from xyt_calibration.rclpy_fixes import SafeActionClient
+from xyt_calibration.rclpy_fixes import SafeActionClient, SideNode
 from xyt_calibration.report import RunReport, ValidationSummary, format_parameter
 from xyt_calibration.sequences import (
     RobotFrameProbe,
@@ -391,6 +391,10 @@ class CalibrationNode(Node):
         if problems:
             raise ValueError("; ".join(problems))
         self.p = {n: self.get_parameter(n).value for n in PARAMETERS}
+        # /clock, joint states, centroids and session recording on a light side node:
+        # on this node's executor they would delay every action and service answer
+        self.side = SideNode(self)
+        self.side.follow_clock()
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.group = ReentrantCallbackGroup()
@@ -406,12 +410,8 @@ class CalibrationNode(Node):
         self._last_centroid_wall = math.nan
         self._joint_lock = threading.Lock()
         self._joints: Joints | None = None
-        self.create_subscription(
-            Centroid, "/xyt/centroid", self._on_centroid, 20, callback_group=self.group
-        )
-        self.create_subscription(
-            JointState, "/xyt/joint_states", self._on_joints, 10, callback_group=self.group
-        )
+        self.side.node.create_subscription(Centroid, "/xyt/centroid", self._on_centroid, 20)
+        self.side.node.create_subscription(JointState, "/xyt/joint_states", self._on_joints, 10)
 
         # outputs
         self.measurement_pub = self.create_publisher(
@@ -481,6 +481,7 @@ class CalibrationNode(Node):
         ):
             self.create_service(srv_type, f"{NS}/{name}", callback, callback_group=self.group)
         self.create_timer(1.0, self._publish_diagnostics, callback_group=self.group)
+        self.side.start()
         self.get_logger().info(
             f"calibration node up: store {self.store.directory}, data {self._dir('data_dir')}, "
             f"reports {self._dir('report_dir')}"
@@ -756,7 +757,7 @@ class CalibrationNode(Node):
         directory.mkdir(parents=True, exist_ok=True)
         path = directory / f"{_utc_slug()}-{label.lower()}-bag"
         try:
-            recorder = SessionRecorder(self, path, images=self.p["record_images"])
+            recorder = SessionRecorder(self.side.node, path, images=self.p["record_images"])
             recorder.set_metadata("sequence", label)
             if hasattr(goal, "seed"):
                 recorder.set_metadata("seed", int(goal.seed))
@@ -1516,6 +1517,7 @@ class CalibrationNode(Node):
 
     def destroy_node(self) -> None:
         self._worker.shutdown(wait=False, cancel_futures=True)
+        self.side.stop()
         super().destroy_node()
 
 

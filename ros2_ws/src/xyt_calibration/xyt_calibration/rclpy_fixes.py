@@ -2,6 +2,7 @@
 
 - `SafeActionClient`: an ActionClient that never loses a goal, result or cancel response.
 - `spin`: `executor.spin()` that survives a subscription destroyed while spinning.
+- `SideNode`: high-rate subscriptions (and /clock) of a busy node on a light executor.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import threading
 from typing import Any
 
 from rclpy.action import ActionClient
+from rclpy.node import Node
 
 
 class SafeActionClient(ActionClient):
@@ -60,3 +62,80 @@ def spin(executor: Any) -> None:
         except InvalidHandle:
             if not rclpy.ok(context=executor.context):
                 return
+
+
+class SideNode:
+    """A small second node of a process, spun by a single-threaded executor of its own.
+
+    Jazzy's MultiThreadedExecutor rebuilds the wait set of every entity of its
+    nodes (a calibration node has well over a hundred: action servers, services,
+    parameter services) two or three times per callback. A 200 Hz /clock or a
+    50 Hz joint state subscription then takes most of the process's GIL and the
+    node's action and service answers come tens of milliseconds late. Their
+    callbacks only store a value, so they belong on a node of a few entities
+    spun apart: this one.
+
+    With `follow_clock(main)` the side node subscribes to /clock and drives the
+    ROS clocks of `main` and of itself, as rclpy's TimeSource does for a node with
+    use_sim_time (which `main` must then not have: `follow_clock` turns it off).
+    Callbacks run on the side node's thread; they must be thread-safe.
+    """
+
+    def __init__(self, main: Node, suffix: str = "_io") -> None:
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.main = main
+        self.node = Node(
+            main.get_name() + suffix,
+            namespace=main.get_namespace(),
+            context=main.context,
+            start_parameter_services=False,
+        )
+        self.executor = SingleThreadedExecutor(context=main.context)
+        self.executor.add_node(self.node)
+        self._time_source: Any = None
+        self._thread = threading.Thread(target=self._spin, name=self.node.get_name(), daemon=True)
+
+    def follow_clock(self) -> bool:
+        """Run both nodes' clocks on /clock if `main` has use_sim_time; True if so.
+
+        Call before `main` registers a set-parameters callback that would refuse
+        turning its use_sim_time off.
+        """
+        from rclpy.parameter import Parameter
+        from rclpy.time_source import TimeSource
+
+        if not self.main.get_parameter("use_sim_time").value:
+            return False
+        done = self.main.set_parameters([Parameter("use_sim_time", value=False)])[0]
+        if not done.successful:
+            raise RuntimeError(f"cannot move /clock to the side node: {done.reason}")
+        source = TimeSource()
+        source.attach_node(self.node)
+        source.attach_clock(self.main.get_clock())
+        source.attach_clock(self.node.get_clock())
+        source.ros_time_is_active = True  # subscribes the side node to /clock
+        self._time_source = source
+        return True
+
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+
+        try:
+            spin(self.executor)
+        except ExternalShutdownException:
+            pass
+
+    def start(self) -> SideNode:
+        """Start spinning on the side node's thread."""
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop spinning and destroy the side node."""
+        self.executor.shutdown(timeout_sec=timeout)
+        if self._thread.is_alive():
+            self._thread.join(timeout=timeout)
+        if self._time_source is not None:
+            self._time_source.detach_node()
+        self.node.destroy_node()
