@@ -172,6 +172,9 @@ def test_self_calibration_matches_the_truth(sim):
     assert max(f.servo_iterations for f in feedback if f.stage == "servo") <= 6
     data = read_dataset(result.dataset_path)
     assert len(data) == 8 and np.all(data.servo_error <= 0.3)
+    # lambda and zeta known: the servo's Jacobian is recorded, and the residuals
+    # within the tolerance were corrected with it before identification
+    assert len(data.metadata["servo_jacobian_px_per_m"].split()) == 4
     wait_for(lambda: len(sim.measurements) - before >= 8, 10, "8 Measurement messages")
     # Every sample went out as a Measurement, with the CSV's values.
     published = [m for m in sim.measurements[before:] if m.sequence == "self"]
@@ -200,6 +203,10 @@ def test_self_calibration_session_bag_reidentifies_to_the_live_result(sim):
         topics = reader.topics
         assert topics["/xyt_calibration/measurements"].message_count == 8
         assert topics["/xyt/joint_states"].message_count > 0
+    from xyt_calibration.bag_dataset import read_session
+
+    recorded = read_dataset(live.dataset_path).metadata["servo_jacobian_px_per_m"]
+    assert read_session(bag).dataset.metadata["servo_jacobian_px_per_m"] == recorded
     offline = reidentify_from_bag(bag, seed=3, method="self")
     for name in ("gamma", "length", "tau"):
         assert offline.value(name) == pytest.approx(getattr(live.calibration, name), rel=1e-9)

@@ -188,3 +188,77 @@ def test_invalid_inputs_are_refused():
     ctl = ServoController(*TARGET)
     with pytest.raises(ValueError, match="non-finite"):
         ctl.update(math.nan, 1.0, 0.0, 0.0)
+
+
+# -- servo residual correction ---------------------------------------------------------------
+
+
+def _servoed_poses(residual_px=0.3, n=72, seed=3):
+    """Joints that leave the tool tip within `residual_px` of TARGET, and the centroids."""
+    from xyt_calibration.kinematics import joints_for_image_point
+
+    rng = np.random.default_rng(seed)
+    theta = np.radians(5.0 * np.arange(n))
+    exact = np.array([joints_for_image_point(TARGET, t, TRUE, CAMERA) for t in theta])
+    # stop short along the direction the tip moved in (the tangent of the circle), as
+    # a servo approaching each pose from the last one does, plus a random part
+    tangent = np.column_stack([-np.sin(theta), np.cos(theta)])
+    offset = 0.5 * residual_px * tangent + rng.uniform(-0.5, 0.5, (n, 2)) * residual_px
+    w = np.asarray(TARGET) + offset
+    jac = image_jacobian(CAMERA.scale, CAMERA.zeta, TRUE.gamma)
+    q = exact[:, :2] + np.linalg.solve(jac, offset.T).T
+    return q[:, 0], q[:, 1], theta, w[:, 0], w[:, 1], exact
+
+
+def test_servo_residual_correction_puts_every_pose_back_on_the_fixed_point():
+    from xyt_calibration.servo import correct_servo_residuals
+
+    x, y, theta, u, v, exact = _servoed_poses()
+    assert np.max(np.abs(x - exact[:, 0])) > 1e-7  # 0.3 px is about 0.28 um
+    # an approximate Jacobian (gamma unknown, zeta 1 % off) still corrects to ~1 nm
+    approx = image_jacobian(CAMERA.scale, 1.01 * CAMERA.zeta)
+    xc, yc = correct_servo_residuals(x, y, u, v, TARGET, approx)
+    np.testing.assert_allclose(xc, exact[:, 0], atol=3e-9)
+    np.testing.assert_allclose(yc, exact[:, 1], atol=3e-9)
+
+
+def test_servo_residual_correction_removes_the_bias_of_stopping_short():
+    from xyt_calibration.identification import identify_self_calibration
+    from xyt_calibration.servo import jacobian_to_text, servoed_joints
+
+    x, y, theta, u, v, _ = _servoed_poses()
+    raw = identify_self_calibration(x, y, theta, seed=0)
+    meta = {
+        "target_u_px": str(TARGET[0]),
+        "target_v_px": str(TARGET[1]),
+        "servo_jacobian_px_per_m": jacobian_to_text(image_jacobian(CAMERA.scale, CAMERA.zeta)),
+    }
+    xc, yc, how = servoed_joints(x, y, u, v, meta)
+    assert "corrected" in how
+    fixed = identify_self_calibration(xc, yc, theta, seed=0)
+    # stopping half the tolerance short along the circle biases gamma and tau by
+    # about 1e-3 rad; corrected (with gamma unknown in J) they are within 5e-5 rad
+    assert abs(raw.parameters.tau - TRUE.tau) > 5e-4
+    assert abs(raw.parameters.gamma - TRUE.gamma) > 5e-4
+    assert abs(fixed.parameters.tau - TRUE.tau) < 5e-5
+    assert abs(fixed.parameters.gamma - TRUE.gamma) < 5e-5
+    assert abs(fixed.parameters.length - TRUE.length) < 1e-9
+
+
+def test_servoed_joints_without_a_recorded_jacobian_are_left_alone_and_bad_ones_refused():
+    from xyt_calibration.servo import jacobian_from_text, servoed_joints
+
+    x, y, theta, u, v, _ = _servoed_poses(n=8)
+    xs, ys, how = servoed_joints(x, y, u, v, {"target_u_px": "1", "target_v_px": "2"})
+    assert np.array_equal(xs, x) and np.array_equal(ys, y) and how.startswith("none")
+    with pytest.raises(ValueError, match="four finite numbers"):
+        jacobian_from_text("1 2 3")
+    with pytest.raises(ValueError, match="singular"):
+        jacobian_from_text("1 1 1 1")
+    with pytest.raises(ValueError, match="servo target"):
+        servoed_joints(x, y, u, v, {"servo_jacobian_px_per_m": "1e6 0 0 1e6"})
+    bad_u = u.copy()
+    bad_u[2] = np.nan
+    with pytest.raises(ValueError, match="finite centroid"):
+        servoed_joints(x, y, bad_u, v, {"target_u_px": "1", "target_v_px": "2",
+                                        "servo_jacobian_px_per_m": "1e6 0 0 1e6"})  # fmt: skip

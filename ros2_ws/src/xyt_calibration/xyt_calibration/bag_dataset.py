@@ -295,6 +295,7 @@ def reidentify_from_bag(
     not say what to identify, `DatasetError` when the samples cannot be used.
     """
     from .identification import identify_classical, identify_self_calibration
+    from .servo import servoed_joints
 
     session = read_session(path)
     present = [m for m in ("self", "classical") if m in session.dataset.sequences]
@@ -322,7 +323,8 @@ def reidentify_from_bag(
         options["seed"] = int(seed)
     data = _identification_data(session, method)
     if method == "self":
-        return identify_self_calibration(data.x, data.y, data.theta, **options)
+        x, y, _ = servoed_joints(data.x, data.y, data.u, data.v, data.metadata)
+        return identify_self_calibration(x, y, data.theta, **options)
     if scale is None:
         live = session.calibration_of("classical")
         if live is not None and math.isfinite(live.scale) and live.scale > 0:

@@ -117,7 +117,15 @@ from xyt_calibration.sequences import (
     scale_from_path,
     self_calibration_poses,
 )
-from xyt_calibration.servo import ServoConfig, image_jacobian
+from xyt_calibration.servo import (
+    JACOBIAN_KEY,
+    TARGET_U_KEY,
+    TARGET_V_KEY,
+    ServoConfig,
+    image_jacobian,
+    jacobian_to_text,
+    servoed_joints,
+)
 from xyt_calibration.synthetic import (
     CLASSICAL_MEASUREMENTS,
     CLASSICAL_SIDE_M,
@@ -400,6 +408,7 @@ class CalibrationNode(Node):
         self.group = ReentrantCallbackGroup()
         self._state_lock = threading.RLock()
         self._busy: str | None = None
+        self._session_recorder: Any = None  # the running sequence's session bag, if any
         self._busy_lock = threading.Lock()
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="identify")
 
@@ -675,6 +684,13 @@ class CalibrationNode(Node):
             scale_m_per_px=scale if math.isfinite(scale) else None,
             metadata={k: str(v) for k, v in metadata.items()},
         )
+        session = self._session_recorder
+        if session is not None:  # the bag says what the CSV header says
+            mirrored = dict(metadata)
+            if math.isfinite(scale):
+                mirrored["scale_m_per_px"] = repr(scale)
+            for key, value in mirrored.items():
+                session.set_metadata(f"{sequence}.{key}", value)
 
         def sink(sample: dict[str, Any]) -> None:
             stamp = sample["stamp"]
@@ -725,6 +741,7 @@ class CalibrationNode(Node):
             if busy is not None:
                 return self._end(goal_handle, result, "abort", f"refused: {busy} is running")
             recorder = self._start_recording(label, goal_handle.request)
+            self._session_recorder = recorder
             try:
                 return execute(goal_handle, result)
             except Refused as exc:
@@ -740,6 +757,7 @@ class CalibrationNode(Node):
                 self.stop_stages()
                 return self._end(goal_handle, result, "abort", f"internal error: {exc!r}")
             finally:
+                self._session_recorder = None
                 if recorder is not None:
                     self._stop_recording(recorder, result)
                 with self._busy_lock:
@@ -915,16 +933,16 @@ class CalibrationNode(Node):
         )
         start = self._servo_start(target, float(thetas[0]))
         jacobian = self.servo_jacobian()
-        writer, recorder = self.open_dataset(
-            "self",
-            {
-                "seed": goal.seed,
-                "target_u_px": target[0],
-                "target_v_px": target[1],
-                "tolerance_px": tolerance,
-                "jacobian": "known" if jacobian is not None else "estimated on line",
-            },
-        )
+        metadata: dict[str, Any] = {
+            "seed": goal.seed,
+            TARGET_U_KEY: target[0],
+            TARGET_V_KEY: target[1],
+            "tolerance_px": tolerance,
+            "jacobian": "known" if jacobian is not None else "estimated on line",
+        }
+        if jacobian is not None:  # the servo residuals get corrected with it (eq. 8)
+            metadata[JACOBIAN_KEY] = jacobian_to_text(jacobian)
+        writer, recorder = self.open_dataset("self", metadata)
         result.dataset_path = str(writer.path)
         rig = RosRig(self, goal_handle)
         feedback = SelfCalibrate.Feedback()
@@ -965,13 +983,16 @@ class CalibrationNode(Node):
             feedback.cost = cost
             goal_handle.publish_feedback(feedback)
 
+        xs, ys, residuals = servoed_joints(
+            got.x, got.y, got.u, got.v, {k: str(v) for k, v in metadata.items()}
+        )
         try:
             ident = self._identify(
                 goal_handle,
                 identify_self_calibration,
                 identify_feedback,
-                np.array(got.x),
-                np.array(got.y),
+                xs,
+                ys,
                 np.array(got.theta),
                 seed=int(goal.seed),
             )
@@ -985,6 +1006,7 @@ class CalibrationNode(Node):
             dataset_path=str(writer.path),
             extra={
                 "target_px": [float(target[0]), float(target[1])],
+                "servo_residuals": residuals,
                 "failed_poses": len(got.failed),
                 "servo_iterations_mean": float(np.mean(got.iterations)),
                 **(
@@ -996,7 +1018,7 @@ class CalibrationNode(Node):
         )
         report = self.new_report("self")
         report.add_dataset(writer.path)
-        report.add_calibration(cal, np.array(got.x), np.array(got.y), np.array(got.theta))
+        report.add_calibration(cal, xs, ys, np.array(got.theta))
         if got.failed:
             report.add_note(
                 "failed",
@@ -1347,8 +1369,9 @@ class CalibrationNode(Node):
                 if len(data) == 0:
                     raise ProcedureError(f"{path}: no {method!r} samples")
                 if method == "self":
+                    xs, ys, _ = servoed_joints(data.x, data.y, data.u, data.v, data.metadata)
                     ident = self._identify(
-                        None, identify_self_calibration, None, data.x, data.y, data.theta,
+                        None, identify_self_calibration, None, xs, ys, data.theta,
                         seed=int(request.seed),
                     )  # fmt: skip
                     scale = request.scale or data.scale_m_per_px or self._scale()

@@ -23,6 +23,7 @@ import numpy as np
 
 from .dataset import Dataset, DatasetError, read_dataset
 from .identification import IdentificationResult, identify_classical, identify_self_calibration
+from .servo import servoed_joints
 
 PROG = "identify"
 _KNOWN_SEQUENCES = {"scale", "self", "classical", "validate"}
@@ -142,9 +143,10 @@ def main(argv: list[str] | None = None) -> int:
         data, notes = _rows(data, args.method)
         scale = args.scale if args.scale is not None else data.scale_m_per_px
         if args.method == "self":
-            result = identify_self_calibration(
-                data.x, data.y, data.theta, seed=args.seed, cost=args.cost
-            )
+            x, y, how = servoed_joints(data.x, data.y, data.u, data.v, data.metadata)
+            if not how.startswith("none"):
+                notes.append(how)
+            result = identify_self_calibration(x, y, data.theta, seed=args.seed, cost=args.cost)
         else:
             if scale is None:
                 raise DatasetError(

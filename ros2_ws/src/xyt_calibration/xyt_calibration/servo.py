@@ -17,6 +17,7 @@ controller returns until it reports convergence or raises `ServoFailed`.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -34,8 +35,17 @@ __all__ = [
     "ServoFailed",
     "ServoPhase",
     "ServoStep",
+    "correct_servo_residuals",
     "image_jacobian",
+    "jacobian_from_text",
+    "jacobian_to_text",
+    "servoed_joints",
 ]
+
+#: dataset / session metadata keys of the self-calibration's servo
+TARGET_U_KEY = "target_u_px"
+TARGET_V_KEY = "target_v_px"
+JACOBIAN_KEY = "servo_jacobian_px_per_m"
 
 
 class ServoFailed(RuntimeError):
@@ -96,6 +106,77 @@ def image_jacobian(scale: float, zeta: float, gamma: float = 0.0) -> np.ndarray:
     params = KinematicParameters(gamma=gamma, length=0.0, tau=0.0)
     axes = tool_tip_joint_jacobian(0.0, 0.0, 0.0, params)[:, :2]
     return image_rotation(zeta) @ axes / scale
+
+
+def jacobian_to_text(jacobian: np.ndarray) -> str:
+    """A 2x2 image Jacobian (px/m) as one metadata line: "j11 j12 j21 j22"."""
+    jac = np.asarray(jacobian, dtype=float)
+    if jac.shape != (2, 2) or not np.all(np.isfinite(jac)):
+        raise ValueError(f"jacobian must be a finite 2x2 matrix, got {jacobian!r}")
+    return " ".join(repr(float(v)) for v in jac.ravel())
+
+
+def jacobian_from_text(text: str) -> np.ndarray:
+    """The 2x2 Jacobian of `jacobian_to_text` (ValueError when it is not four numbers)."""
+    try:
+        values = [float(v) for v in text.split()]
+    except ValueError:
+        values = []
+    if len(values) != 4 or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{JACOBIAN_KEY} must be four finite numbers, got {text!r}")
+    jac = np.array(values).reshape(2, 2)
+    _check_conditioning(jac, JACOBIAN_KEY)
+    return jac
+
+
+def correct_servo_residuals(
+    x: np.ndarray,
+    y: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    target: tuple[float, float],
+    jacobian: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Joints [m] that would have put the tool tip exactly on the servo target.
+
+    The servo stops once the centroid w_n is within its tolerance of the target w*
+    (0.3 px by default, about 0.3 µm), so the recorded joints hold the tool tip at
+    w_n, not at the fixed point eq. 2 assumes; the residuals are partly random and
+    partly correlated with Θ (each pose is approached along the circle), which
+    biases γ, L and τ. Eq. 8 is affine, so q_n + J⁻¹ (w* − w_n) is where the tip
+    would have been on target: exact up to the Jacobian's error times a
+    sub-tolerance residual (a 5 % error in J leaves 0.015 px of 0.3 px).
+    """
+    w = np.column_stack([np.asarray(u, dtype=float), np.asarray(v, dtype=float)])
+    if not np.all(np.isfinite(w)):
+        raise ValueError("every servoed pose needs a finite centroid (u, v) to be corrected")
+    dq = np.linalg.solve(np.asarray(jacobian, dtype=float), (np.asarray(target) - w).T).T
+    return np.asarray(x, dtype=float) + dq[:, 0], np.asarray(y, dtype=float) + dq[:, 1]
+
+
+def servoed_joints(
+    x: np.ndarray,
+    y: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    metadata: Mapping[str, str],
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """Self-calibration joints for eq. 2, servo residuals corrected when the session says how.
+
+    `metadata` (a dataset's or a session bag's) holds the target and, when the
+    servo knew it from the start, the image Jacobian. Returns (x, y, how): `how`
+    says whether the residuals were corrected. The live identification and every
+    offline one go through here, so they agree.
+    """
+    text = metadata.get(JACOBIAN_KEY, "").strip()
+    if not text:
+        return np.asarray(x, float), np.asarray(y, float), "none (no servo Jacobian recorded)"
+    try:
+        target = (float(metadata[TARGET_U_KEY]), float(metadata[TARGET_V_KEY]))
+    except (KeyError, ValueError) as exc:
+        raise ValueError(f"{JACOBIAN_KEY} is recorded but the servo target is not: {exc}") from exc
+    xc, yc = correct_servo_residuals(x, y, u, v, target, jacobian_from_text(text))
+    return xc, yc, "servo residuals corrected with the recorded image Jacobian"
 
 
 @dataclass(frozen=True)
