@@ -37,7 +37,7 @@ from xyt_calibration.sequences import (
     scale_from_path,
     self_calibration_poses,
 )
-from xyt_calibration.servo import image_jacobian
+from xyt_calibration.servo import image_jacobian, jacobian_to_text, servoed_joints
 
 TRUE = KinematicParameters(gamma=-0.0096, length=86.9e-6, tau=4.310)
 CAMERA = CameraParameters(scale=0.9379e-6, zeta=-0.025, u0=841.093, v0=157.548)
@@ -128,10 +128,19 @@ def test_self_calibration_poses_identify_the_truth_within_3_sigma():
         jacobian=image_jacobian(CAMERA.scale, CAMERA.zeta),
     )  # fmt: skip
     assert len(got) == len(rows) == 72 and not got.failed
-    assert max(got.servo_error) <= 0.3
+    # the recorded frames follow a fresh approach: off target by the positioning
+    # noise (0.1 um ~ 0.1 px), not by the servo's tolerance, and corrected below
+    assert max(got.servo_error) <= 1.0
     assert np.mean(got.iterations) <= 3
     assert rows[5]["pose"] == 5 and not math.isnan(rows[5]["servo_error"])
-    result = identify_self_calibration(np.array(got.x), np.array(got.y), np.array(got.theta))
+    meta = {
+        "target_u_px": str(CENTRE[0]),
+        "target_v_px": str(CENTRE[1]),
+        "servo_jacobian_px_per_m": jacobian_to_text(image_jacobian(CAMERA.scale, CAMERA.zeta)),
+    }
+    x, y, how = servoed_joints(got.x, got.y, got.u, got.v, meta)
+    assert "corrected" in how
+    result = identify_self_calibration(x, y, np.array(got.theta))
     for name in ("gamma", "length", "tau"):
         true = getattr(TRUE, name)
         sigma = result.std_dev[result.names.index(name)]
@@ -162,10 +171,55 @@ def test_servo_failures_are_reported_not_kept():
     with pytest.raises(ProcedureError, match=r"visual servo failed at 2 of \d+ poses"):
         collect_self_calibration(
             rig, self_calibration_poses(10), CENTRE, (300e-6, 210e-6), rec,
-            jacobian=image_jacobian(CAMERA.scale, CAMERA.zeta),
+            jacobian=image_jacobian(CAMERA.scale, CAMERA.zeta), reseat=False,
         )  # fmt: skip
     # Poses that converged are kept; the failed ones are not.
     assert all(r["servo_error"] <= 0.3 for r in rows)
+
+
+def test_reseated_pose_is_recorded_after_a_fresh_approach_and_a_lost_one_fails():
+    jac = image_jacobian(CAMERA.scale, CAMERA.zeta)
+    rig = FakeRig(seed=2, position_sigma=0.1e-6)
+    uni = UnidirectionalRig(rig)
+    rec, rows = recorder("self")
+    got = collect_self_calibration(uni, self_calibration_poses(4), CENTRE, (300e-6, 210e-6),
+                                   rec, jacobian=jac)  # fmt: skip
+    plain = FakeRig(seed=2, position_sigma=0.1e-6)
+    collect_self_calibration(
+        UnidirectionalRig(plain),
+        self_calibration_poses(4),
+        CENTRE,
+        (300e-6, 210e-6),
+        recorder("self")[0],
+        jacobian=jac,
+        reseat=False,
+    )
+    # two more moves per pose (from below, then onto the Newton target) and one more frame
+    assert rig.moves >= plain.moves + 2 * 4 and rig.frames >= plain.frames + 4
+    assert [r["x"] for r in rows] == got.x  # the re-seated joints are the recorded ones
+
+    class Slipping(FakeRig):  # the tool slips by 20 px whenever it is re-seated
+        def move(self, x, y, theta):
+            joints = super().move(x, y, theta)
+            if getattr(self, "approaching", False):
+                self.q[0] += 20 * CAMERA.scale
+            return joints
+
+    slip = Slipping(seed=2)
+    uni = UnidirectionalRig(slip)
+    original = uni.approach
+
+    def approach(*a):
+        slip.approaching = True
+        try:
+            return original(*a)
+        finally:
+            slip.approaching = False
+
+    uni.approach = approach
+    with pytest.raises(ProcedureError, match="re-seated .* px off the target"):
+        collect_self_calibration(uni, self_calibration_poses(4), CENTRE, (300e-6, 210e-6),
+                                 recorder("self")[0], jacobian=jac)  # fmt: skip
 
 
 def test_classical_measurements_identify_the_truth_within_3_sigma():

@@ -159,6 +159,11 @@ PARAMETERS: dict[str, tuple[Any, str, float | None]] = {
     "frames_per_sample": (1, "centroids averaged per measurement (distinct frames)", 1),
     "found_attempts": (3, "frames tried before the sphere counts as out of view", 1),
     "servo_tolerance": (0.3, "[px] default visual servo tolerance", 1e-3),
+    "servo_reseat": (
+        True,
+        "after the servo converged, approach its final target afresh and record that frame",
+        None,
+    ),
     "servo_gain": (1.0, "[1] fraction of the servo's Newton step taken, (0, 1]", 0.05),
     "servo_max_step": (100e-6, "[m] largest servo step", 1e-7),
     "servo_max_iterations": (25, "measurements per pose before the pose counts as failed", 2),
@@ -966,6 +971,7 @@ class CalibrationNode(Node):
                 servo=config,
                 jacobian=jacobian,
                 max_failed_fraction=self.p["max_failed_fraction"],
+                reseat=self.p["servo_reseat"],
                 progress=progress,
             )
         except ProcedureError as exc:

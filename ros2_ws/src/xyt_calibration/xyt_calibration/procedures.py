@@ -219,11 +219,28 @@ class UnidirectionalRig:
         self.last = (x, y)
         return joints
 
+    def approach(self, x: float, y: float, theta: float) -> Joints:
+        """Move to (x, y) afresh: from `margin` below on both axes, even when already there.
+
+        Every move leaves its own positioning error, which the encoders do not see;
+        a fresh approach draws a new one.
+        """
+        if self.margin > 0:
+            self.rig.move(x - self.margin, y - self.margin, theta)
+            self.extra_moves += 1
+        joints = self.rig.move(x, y, theta)
+        self.last = (x, y)
+        return joints
+
     def measure(self) -> tuple[CentroidSample, Joints]:
         return self.rig.measure()
 
     def cancelled(self) -> bool:
         return self.rig.cancelled()
+
+
+#: a re-seated pose further than this many servo tolerances off target has failed
+RESEAT_LIMIT = 10.0
 
 
 # -- scale factor (eq. 7) --------------------------------------------------------------------
@@ -299,6 +316,7 @@ def collect_self_calibration(
     servo: ServoConfig | None = None,
     jacobian: np.ndarray | None = None,
     max_failed_fraction: float = 0.1,
+    reseat: bool = True,
     progress: Progress = _no_progress,
 ) -> SelfCollection:
     """For each Theta_n: servo the tool tip to `target` (px) moving X, Y; record the joints.
@@ -306,6 +324,15 @@ def collect_self_calibration(
     `start` (m) is the X, Y to begin from at Theta_0; each next pose starts from the
     previous pose's joints. A pose that does not converge is reported in `failed`
     (not kept); more than `max_failed_fraction` of failed poses ends the sequence.
+
+    With `reseat` (default), once the servo has converged the stages approach its
+    final Newton target afresh (`rig.approach` when the rig has one) and that frame
+    is recorded. The servo stops on the first frame within the tolerance, so the
+    positioning error of the move before it (which the encoders do not see) is
+    selected to cancel the servo's own lag: recorded as is, it biased L by +0.03 µm
+    (3 σ) on the simulator. The fresh move's error is independent of that choice;
+    what the recorded frame still shows off target is corrected before
+    identification (`servo.servoed_joints`), so it may exceed the tolerance.
     """
     config = servo or ServoConfig()
     out = SelfCollection(jacobian=None if jacobian is None else np.array(jacobian, dtype=float))
@@ -333,6 +360,24 @@ def collect_self_calibration(
                 if step.converged:
                     break
                 rig.move(step.x, step.y, float(theta))
+            out.jacobian = ctl.jacobian
+            error_px = step.error_px
+            if reseat and out.jacobian is not None:
+                w = np.array([centroid.u, centroid.v])
+                dq = np.linalg.solve(out.jacobian, np.asarray(target, dtype=float) - w)
+                approach = getattr(rig, "approach", rig.move)
+                approach(joints.x + float(dq[0]), joints.y + float(dq[1]), float(theta))
+                centroid, joints = measure_found(
+                    rig, f"after re-seating pose {n} (theta {math.degrees(theta):.1f} deg)"
+                )
+                error_px = math.hypot(centroid.u - target[0], centroid.v - target[1])
+                if error_px > RESEAT_LIMIT * config.tolerance_px:
+                    raise ServoFailed(
+                        f"re-seated {error_px:.2f} px off the target (converged within "
+                        f"{step.error_px:.2f} px): the stages did not return to the pose",
+                        step.iteration,
+                        error_px,
+                    )
         except ServoFailed as exc:
             out.failed.append((n, float(theta), exc.reason))
             if len(out.failed) > allowed:
@@ -344,14 +389,13 @@ def collect_self_calibration(
             if ctl.jacobian is not None and out.jacobian is None:
                 out.jacobian = ctl.jacobian
             continue
-        out.jacobian = ctl.jacobian
-        recorder.record(n, 0, joints, centroid, servo_error=step.error_px)
+        recorder.record(n, 0, joints, centroid, servo_error=error_px)
         out.x.append(joints.x)
         out.y.append(joints.y)
         out.theta.append(joints.theta)
         out.u.append(centroid.u)
         out.v.append(centroid.v)
-        out.servo_error.append(step.error_px)
+        out.servo_error.append(error_px)
         out.iterations.append(step.iteration)
         x, y = joints.x, joints.y
         progress(
@@ -359,7 +403,7 @@ def collect_self_calibration(
             total=total,
             stage="servo",
             servo_iterations=step.iteration,
-            servo_error=step.error_px,
+            servo_error=error_px,
         )
     return out
 
