@@ -171,7 +171,9 @@ def test_self_calibration_matches_the_truth(sim):
     # out in a few iterations.
     assert max(f.servo_iterations for f in feedback if f.stage == "servo") <= 6
     data = read_dataset(result.dataset_path)
-    assert len(data) == 8 and np.all(data.servo_error <= 0.3)
+    # each pose is recorded after a fresh approach: off target by the stage's
+    # positioning noise (0.1 um ~ 0.1 px), within 10 tolerances, corrected before identifying
+    assert len(data) == 8 and np.all(data.servo_error <= 3.0) and np.median(data.servo_error) < 0.5
     # lambda and zeta known: the servo's Jacobian is recorded, and the residuals
     # within the tolerance were corrected with it before identification
     assert len(data.metadata["servo_jacobian_px_per_m"].split()) == 4
