@@ -12,10 +12,17 @@ take longer in simulated time; the default 1.0 runs the simulation in real time.
 
 Human lines first; the last line is one JSON object: for `self` and `classical`
 `sim_s`, `collect_sim_s`, `measurements`, `frames`, `fps`, `param_error` (estimate
-minus truth, SI), `param_sigma` and `error_over_sigma`; for the classical model
-also the same against the encoder-frame truth of u0, v0 (the encoders lead the
-platform by half the backlash, see xyt_calibration.demo); `validation` with
-`AP_um` and `RP_um` per model; `targets` with the issue's four checks.
+minus truth, SI), `param_sigma` and `error_over_sigma`; `validation` with `AP_um`
+and `RP_um` per model; `targets` with the issue's four checks.
+
+Truth is that of the model the joints see. The model maps joint *readings* to
+the image; the simulated encoders sit on the motor side and lead the platform by
+half the backlash, a constant (b/2, b/2) with the unidirectional approach, so the
+readings -> image map has u0, v0 shifted by R(zeta) (b/2, b/2) / lambda from the
+camera's platform-frame u0, v0 (0.11 px with the default 0.2 um backlash; gamma,
+L, tau, zeta are unaffected). The classical entry also gives
+`param_error_platform_frame` and `error_over_sigma_platform_frame` against the
+unshifted values, and `targets` both checks.
 
     python benchmarks/calibration_sim.py [--time-scale 1.0] [--quick]
 """
@@ -72,16 +79,16 @@ def main(argv=None):
             "measurements": scale.measurements,
         }
     encoder = encoder_frame_truth(truth)
-    within, within_encoder = [], []
+    within, within_platform = [], []
     for method in ("self", "classical"):
         step = steps.get(method)
         if step is None or not step.ok:
             out[method] = {"error": step.result.message if step else "not run"}
             within.append(False)
-            within_encoder.append(False)
+            within_platform.append(False)
             continue
         msg = step.result.calibration
-        error, sigma, ratio = _errors(msg, truth)
+        error, sigma, ratio = _errors(msg, encoder)
         entry = {
             "sim_s": step.sim_s,
             "collect_sim_s": step.collect_sim_s,
@@ -94,13 +101,13 @@ def main(argv=None):
             "error_over_sigma": ratio,
         }
         if method == "classical":
-            enc_error, _, enc_ratio = _errors(msg, encoder)
-            entry["param_error_encoder_frame"] = enc_error
-            entry["error_over_sigma_encoder_frame"] = enc_ratio
+            raw_error, _, raw_ratio = _errors(msg, truth)
+            entry["param_error_platform_frame"] = raw_error
+            entry["error_over_sigma_platform_frame"] = raw_ratio
         else:
-            enc_ratio = ratio
+            raw_ratio = ratio
         within.append(all(abs(z) <= 3 for z in ratio.values()))
-        within_encoder.append(all(abs(z) <= 3 for z in enc_ratio.values()))
+        within_platform.append(all(abs(z) <= 3 for z in raw_ratio.values()))
         out[method] = entry
     validation = {}
     for model in ("self", "classical"):
@@ -120,7 +127,7 @@ def main(argv=None):
         "self_sim_s_under_180": out.get("self", {}).get("sim_s", math.inf) < 180.0,
         "classical_sim_s_under_300": out.get("classical", {}).get("sim_s", math.inf) < 300.0,
         "every_parameter_within_3_sigma": all(within),
-        "every_parameter_within_3_sigma_encoder_frame": all(within_encoder),
+        "every_parameter_within_3_sigma_platform_frame": all(within_platform),
         "validated_AP_under_1_um": all(v.get("AP_um", math.inf) < 1.0 for v in validation.values()),
     }
     print(json.dumps(out, allow_nan=True))

@@ -435,7 +435,9 @@ def run_demo(
             rclpy.shutdown()
 
 
-def summary_lines(steps: dict[str, StepOutcome], truth: dict[str, float]) -> list[str]:
+def summary_lines(
+    steps: dict[str, StepOutcome], truth: dict[str, float], time_scale: float = 1.0
+) -> list[str]:
     """The tables printed at the end: parameters vs truth and paper; AP / RP vs paper."""
     encoder = encoder_frame_truth(truth)
     lines = []
@@ -481,6 +483,17 @@ def summary_lines(steps: dict[str, StepOutcome], truth: dict[str, float]) -> lis
             "ISO 9283 validation (largest over the 5 test points):",
             format_table(["model", "frame", "AP [µm]", "paper AP", "RP [µm]", "paper RP"], rows),
         ]
+    lines += [
+        "",
+        "error/σ of u0, v0: against the camera's truth, and (enc.) against the truth of the",
+        "model the joints see (the encoders lead the platform by half the backlash).",
+    ]
+    if time_scale > 1.0:
+        lines.append(
+            f"Durations are on the simulated clock at {time_scale:g}x real time: each wall-clock "
+            f"millisecond the graph spends passing a message counts {time_scale:g} ms "
+            "(benchmarks/calibration_sim.py measures at 1x)."
+        )
     return lines
 
 
@@ -525,7 +538,7 @@ def main(argv: list[str] | None = None) -> int:
     except (GraphError, GoalFailed, RuntimeError) as exc:
         print(f"demo: {exc}", file=sys.stderr)
         return 1
-    print("\n".join(summary_lines(steps, truth)))
+    print("\n".join(summary_lines(steps, truth, config.time_scale)))
     print(f"\nReport: {report}")
     return 0 if len(steps) == 5 and all(s.ok for s in steps.values()) else 1
 
