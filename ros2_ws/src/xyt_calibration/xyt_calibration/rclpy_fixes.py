@@ -110,6 +110,10 @@ class SideNode:
         done = self.main.set_parameters([Parameter("use_sim_time", value=False)])[0]
         if not done.successful:
             raise RuntimeError(f"cannot move /clock to the side node: {done.reason}")
+        # a global `-p use_sim_time:=true` reaches the side node too: its own
+        # TimeSource would subscribe to /clock a second time
+        if self.node.get_parameter("use_sim_time").value:
+            self.node.set_parameters([Parameter("use_sim_time", value=False)])
         source = TimeSource()
         source.attach_node(self.node)
         source.attach_clock(self.main.get_clock())
