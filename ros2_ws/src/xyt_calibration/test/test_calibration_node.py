@@ -142,6 +142,19 @@ def within_3_sigma(msg: CalibrationMsg, truth: dict[str, float]) -> dict[str, fl
     return z
 
 
+def test_high_rate_inputs_are_on_the_side_node(sim):
+    """/clock, joint states and centroids reach the calibration node through its single-
+    threaded side node, not through the multi-threaded executor of its actions."""
+
+    def subscribers(topic):
+        return [i.node_name for i in sim.ros.node.get_subscriptions_info_by_topic(topic)]
+
+    for topic in ("/clock", "/xyt/joint_states", "/xyt/centroid"):
+        # discovery of the side node's endpoints may lag behind the graph being ready
+        wait_for(lambda t=topic: "calibration_node_io" in subscribers(t), 30, f"{topic} reader")
+        assert "calibration_node" not in subscribers(topic)
+
+
 def test_scale_factor_matches_the_camera(sim):
     status, result, feedback = sim.run("scale", repetitions=1, apply=True)
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message

@@ -76,6 +76,40 @@ def test_simulated_clock_runs_time_scale_times_faster(sim):
     assert sim_dt / wall_dt == pytest.approx(SCALE, rel=0.3)
 
 
+def test_the_stage_runs_on_the_clock_it_publishes_without_subscribing_to_it(sim):
+    """With publish_clock (and use_sim_time given, as SimGraph does) the node's clock is
+    set on each tick: a subscription to its own 200 Hz /clock would cost most of a core."""
+    from rcl_interfaces.msg import ParameterEvent
+
+    h, _ = sim
+    subscribers = [i.node_name for i in h.node.get_subscriptions_info_by_topic("/clock")]
+    assert "sim_stage" not in subscribers
+    # The node clock is the simulated one: its parameter events carry simulated stamps
+    # (simulated time runs 10x ahead of the wall clock it started from).
+    events = []
+    h.node.create_subscription(ParameterEvent, "/parameter_events", events.append, 10)
+    req = SetParameters.Request(
+        parameters=[
+            ParameterMsg(
+                name="drift_x",
+                value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=0.0),
+            )
+        ]
+    )
+
+    def simulated_now():
+        clock = h.wait_for_message(Clock, "/clock", timeout=30).clock
+        return clock.sec + clock.nanosec * 1e-9
+
+    before = simulated_now()
+    assert h.call(SetParameters, "/sim_stage/set_parameters", req).results[0].successful
+    event = wait_for(lambda: next((e for e in events if e.node == "/sim_stage"), None))
+    after = simulated_now()
+    stamp = event.stamp.sec + event.stamp.nanosec * 1e-9
+    assert before - 0.5 <= stamp <= after + 0.5
+    assert stamp - time.time() > 5.0  # not the wall clock
+
+
 def test_move_lands_on_target_and_ground_truth_follows_the_model(sim):
     h, _ = sim
     handle, _ = move(h, 300e-6, -200e-6, math.radians(30))
