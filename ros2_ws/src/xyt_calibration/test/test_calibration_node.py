@@ -45,7 +45,8 @@ from xyt_calibration.kinematics import (  # noqa: E402
     robot_to_image,
     tool_tip_position,
 )
-from xyt_calibration.self_calib import CalibrationClient, Spinner  # noqa: E402
+from xyt_calibration.rclpy_fixes import Spinner  # noqa: E402
+from xyt_calibration.self_calib import CalibrationClient  # noqa: E402
 from xyt_calibration.sim_graph import SimGraph  # noqa: E402
 from xyt_interfaces.msg import Calibration as CalibrationMsg  # noqa: E402
 from xyt_interfaces.msg import Measurement  # noqa: E402

@@ -344,11 +344,11 @@ def run_demo(
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
 
+    from xyt_calibration.rclpy_fixes import Spinner
     from xyt_calibration.self_calib import (
         ACTIONS,
         CalibrationClient,
         ProgressBar,
-        Spinner,
         feedback_detail,
         sim_params,
     )

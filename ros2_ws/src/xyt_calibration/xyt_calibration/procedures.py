@@ -34,7 +34,12 @@ from xyt_calibration.sequences import (
     ValidationPlan,
     locate_robot_frame,
 )
-from xyt_calibration.servo import ServoConfig, ServoController, ServoFailed
+from xyt_calibration.servo import (
+    ServoConfig,
+    ServoController,
+    ServoFailed,
+    correct_servo_residuals,
+)
 
 __all__ = [
     "Cancelled",
@@ -204,20 +209,7 @@ class UnidirectionalRig:
         if self.last is not None:
             x = self.last[0] if abs(x - self.last[0]) < self.hold else x
             y = self.last[1] if abs(y - self.last[1]) < self.hold else y
-        if self.margin > 0:
-            if self.last is None:
-                pre = (x - self.margin, y - self.margin)
-            else:
-                pre = (
-                    x - self.margin if x < self.last[0] else x,
-                    y - self.margin if y < self.last[1] else y,
-                )
-            if pre != (x, y):
-                self.rig.move(pre[0], pre[1], theta)
-                self.extra_moves += 1
-        joints = self.rig.move(x, y, theta)
-        self.last = (x, y)
-        return joints
+        return self._go(x, y, theta, fresh=self.last is None)
 
     def approach(self, x: float, y: float, theta: float) -> Joints:
         """Move to (x, y) afresh: from `margin` below on both axes, even when already there.
@@ -225,9 +217,17 @@ class UnidirectionalRig:
         Every move leaves its own positioning error, which the encoders do not see;
         a fresh approach draws a new one.
         """
+        return self._go(x, y, theta, fresh=True)
+
+    def _go(self, x: float, y: float, theta: float, fresh: bool) -> Joints:
+        """To (x, y), first `margin` below on each axis that would else end moving down
+        (on both axes when `fresh`)."""
         if self.margin > 0:
-            self.rig.move(x - self.margin, y - self.margin, theta)
-            self.extra_moves += 1
+            low_x = fresh or x < self.last[0]
+            low_y = fresh or y < self.last[1]
+            if low_x or low_y:
+                self.rig.move(x - self.margin * low_x, y - self.margin * low_y, theta)
+                self.extra_moves += 1
         joints = self.rig.move(x, y, theta)
         self.last = (x, y)
         return joints
@@ -363,10 +363,12 @@ def collect_self_calibration(
             out.jacobian = ctl.jacobian
             error_px = step.error_px
             if reseat and out.jacobian is not None:
-                w = np.array([centroid.u, centroid.v])
-                dq = np.linalg.solve(out.jacobian, np.asarray(target, dtype=float) - w)
+                # the Newton target: where the converged frame says the tip is on target
+                (x_on,), (y_on,) = correct_servo_residuals(
+                    [joints.x], [joints.y], [centroid.u], [centroid.v], target, out.jacobian
+                )
                 approach = getattr(rig, "approach", rig.move)
-                approach(joints.x + float(dq[0]), joints.y + float(dq[1]), float(theta))
+                approach(float(x_on), float(y_on), float(theta))
                 centroid, joints = measure_found(
                     rig, f"after re-seating pose {n} (theta {math.degrees(theta):.1f} deg)"
                 )

@@ -2,11 +2,14 @@
 
 - `SafeActionClient`: an ActionClient that never loses a goal, result or cancel response.
 - `spin`: `executor.spin()` that survives a subscription destroyed while spinning.
+- `Spinner`: one node spun on a background thread that survives a failing callback.
+- `take_over_clock`: a node's ROS clock set by the caller instead of by /clock.
 - `SideNode`: high-rate subscriptions (and /clock) of a busy node on a light executor.
 """
 
 from __future__ import annotations
 
+import sys
 import threading
 from typing import Any
 
@@ -64,6 +67,62 @@ def spin(executor: Any) -> None:
                 return
 
 
+class Spinner:
+    """Spin one node in a background thread with a single-threaded executor.
+
+    One thread waits, takes and executes, so responses and their bookkeeping never
+    race (the goal sends from other threads are serialised by SafeActionClient).
+    An exception in a callback is reported and spinning goes on, instead of
+    silently ending the executor; rclpy's destroy race (see `spin`) is not reported.
+    """
+
+    def __init__(self, node: Any, context: Any = None) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.node = node
+        self.executor = SingleThreadedExecutor(context=context or node.context)
+        self.executor.add_node(node)
+        self._stop = threading.Event()
+        name = f"{node.get_name()}-spin"
+        self.thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        import rclpy
+        from rclpy.exceptions import InvalidHandle
+
+        while not self._stop.is_set() and rclpy.ok(context=self.executor.context):
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except Exception as exc:  # noqa: BLE001 - keep spinning, say what happened
+                if self._stop.is_set() or not rclpy.ok(context=self.executor.context):
+                    break
+                if not isinstance(exc, InvalidHandle):
+                    print(f"{self.node.get_name()}: callback failed: {exc!r}", file=sys.stderr)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=2.0)
+        self.executor.shutdown(timeout_sec=1.0)
+
+
+def take_over_clock(node: Node) -> None:
+    """Make `node`'s ROS clock the caller's to set (`node.get_clock().set_ros_time_override`).
+
+    Turns use_sim_time off (rclpy's TimeSource would otherwise subscribe the node
+    to /clock) and makes the clock report the override, as TimeSource does for a
+    node with use_sim_time. Call before the node registers a set-parameters
+    callback that would refuse turning use_sim_time off.
+    """
+    from rclpy.parameter import Parameter
+
+    if node.get_parameter("use_sim_time").value:
+        done = node.set_parameters([Parameter("use_sim_time", value=False)])[0]
+        if not done.successful:
+            raise RuntimeError(f"cannot take over the clock of {node.get_name()}: {done.reason}")
+    node.get_clock()._set_ros_time_is_active(True)  # noqa: SLF001 - as TimeSource does
+
+
 class SideNode:
     """A small second node of a process, spun by a single-threaded executor of its own.
 
@@ -75,15 +134,13 @@ class SideNode:
     callbacks only store a value, so they belong on a node of a few entities
     spun apart: this one.
 
-    With `follow_clock(main)` the side node subscribes to /clock and drives the
-    ROS clocks of `main` and of itself, as rclpy's TimeSource does for a node with
+    With `follow_clock()` the side node subscribes to /clock and drives the ROS
+    clocks of `main` and of itself, as rclpy's TimeSource does for a node with
     use_sim_time (which `main` must then not have: `follow_clock` turns it off).
     Callbacks run on the side node's thread; they must be thread-safe.
     """
 
     def __init__(self, main: Node, suffix: str = "_io") -> None:
-        from rclpy.executors import SingleThreadedExecutor
-
         self.main = main
         self.node = Node(
             main.get_name() + suffix,
@@ -91,10 +148,8 @@ class SideNode:
             context=main.context,
             start_parameter_services=False,
         )
-        self.executor = SingleThreadedExecutor(context=main.context)
-        self.executor.add_node(self.node)
         self._time_source: Any = None
-        self._thread = threading.Thread(target=self._spin, name=self.node.get_name(), daemon=True)
+        self._spinner: Spinner | None = None
 
     def follow_clock(self) -> bool:
         """Run both nodes' clocks on /clock if `main` has use_sim_time; True if so.
@@ -102,18 +157,14 @@ class SideNode:
         Call before `main` registers a set-parameters callback that would refuse
         turning its use_sim_time off.
         """
-        from rclpy.parameter import Parameter
         from rclpy.time_source import TimeSource
 
         if not self.main.get_parameter("use_sim_time").value:
             return False
-        done = self.main.set_parameters([Parameter("use_sim_time", value=False)])[0]
-        if not done.successful:
-            raise RuntimeError(f"cannot move /clock to the side node: {done.reason}")
-        # a global `-p use_sim_time:=true` reaches the side node too: its own
+        # the side node too: a global `-p use_sim_time:=true` reaches it, and its own
         # TimeSource would subscribe to /clock a second time
-        if self.node.get_parameter("use_sim_time").value:
-            self.node.set_parameters([Parameter("use_sim_time", value=False)])
+        for node in (self.main, self.node):
+            take_over_clock(node)
         source = TimeSource()
         source.attach_node(self.node)
         source.attach_clock(self.main.get_clock())
@@ -122,24 +173,15 @@ class SideNode:
         self._time_source = source
         return True
 
-    def _spin(self) -> None:
-        from rclpy.executors import ExternalShutdownException
-
-        try:
-            spin(self.executor)
-        except ExternalShutdownException:
-            pass
-
     def start(self) -> SideNode:
         """Start spinning on the side node's thread."""
-        self._thread.start()
+        self._spinner = Spinner(self.node)
         return self
 
-    def stop(self, timeout: float = 2.0) -> None:
+    def stop(self) -> None:
         """Stop spinning and destroy the side node."""
-        self.executor.shutdown(timeout_sec=timeout)
-        if self._thread.is_alive():
-            self._thread.join(timeout=timeout)
+        if self._spinner is not None:
+            self._spinner.stop()
         if self._time_source is not None:
             self._time_source.detach_node()
         self.node.destroy_node()

@@ -111,42 +111,6 @@ class CalibrationClient:
         return response.status, response.result
 
 
-class Spinner:
-    """Spin one node in a background thread with a single-threaded executor.
-
-    One thread waits, takes and executes, so responses and their bookkeeping never
-    race (the goal sends from other threads are serialised by SafeActionClient);
-    an exception in a callback is reported and spinning goes on, instead of
-    silently ending the executor.
-    """
-
-    def __init__(self, node: Any, context: Any = None) -> None:
-        from rclpy.executors import SingleThreadedExecutor
-
-        self.node = node
-        self.executor = SingleThreadedExecutor(context=context or node.context)
-        self.executor.add_node(node)
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, name="xyt-client-spin", daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        import rclpy
-
-        while not self._stop.is_set() and rclpy.ok(context=self.executor.context):
-            try:
-                self.executor.spin_once(timeout_sec=0.1)
-            except Exception as exc:  # noqa: BLE001 - keep spinning, say what happened
-                if self._stop.is_set() or not rclpy.ok(context=self.executor.context):
-                    break
-                print(f"self_calib: callback failed: {exc!r}", file=sys.stderr)
-
-    def stop(self) -> None:
-        self._stop.set()
-        self.thread.join(timeout=2.0)
-        self.executor.shutdown(timeout_sec=1.0)
-
-
 class ProgressBar:
     """A one-line progress bar on stderr (plain lines when stderr is not a terminal)."""
 
@@ -470,6 +434,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"self_calib: {exc}", file=sys.stderr)
                 return EXIT_FAILED
         from rclpy.node import Node
+
+        from xyt_calibration.rclpy_fixes import Spinner
 
         node = Node(f"self_calib_{os.getpid()}")
         spinner = Spinner(node)

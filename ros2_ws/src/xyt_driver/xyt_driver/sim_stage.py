@@ -29,6 +29,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from xyt_calibration.kinematics import JointLimits, KinematicParameters, UnreachableError
 from xyt_calibration.node_runner import parameter_help, run_node
+from xyt_calibration.rclpy_fixes import take_over_clock
 from xyt_interfaces.action import MoveJoints, Reference
 from xyt_interfaces.srv import GetControllerInfo
 
@@ -115,13 +116,11 @@ class SimStage(Node):
         self.referenced = [bool(p["start_referenced"])] * 3
         self._goal_active = False
         self._stop_event = threading.Event()
-        if p["publish_clock"] and self.get_parameter("use_sim_time").value:
+        if p["publish_clock"]:
             # The node's clock is the simulated clock it publishes, set on each tick
             # (below): use_sim_time would also subscribe it to its own /clock, 200
             # executor callbacks a second that delay every goal and service answer.
-            done = self.set_parameters([Parameter("use_sim_time", value=False)])[0]
-            if not done.successful:
-                raise ValueError(f"cannot drive the node's own clock: {done.reason}")
+            take_over_clock(self)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         # simulated time: epoch-like start, advancing time_scale x real time
@@ -135,7 +134,6 @@ class SimStage(Node):
             self.create_publisher(ClockMsg, "/clock", 10) if p["publish_clock"] else None
         )
         if self.clock_pub is not None:
-            self.get_clock()._set_ros_time_is_active(True)  # noqa: SLF001 - as TimeSource does
             self.get_clock().set_ros_time_override(RosTime(nanoseconds=int(self.now_s() * 1e9)))
         self._last_js = -math.inf
         self._last_diag = -math.inf
