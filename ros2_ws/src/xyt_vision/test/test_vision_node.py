@@ -1,8 +1,12 @@
 """vision_node as its own process over DDS: centroids of rendered frames, reasons, drops.
 
-Best-effort images of 786 kB are often lost between processes with Fast DDS's default
-transports (see config/fastdds_large_images.xml), so every exchange here re-publishes
-until the answer for that frame's stamp arrives.
+Best-effort images of 786 kB to 2.4 MB are often lost between processes with Fast DDS's
+default transports (see config/fastdds_large_images.xml); on a loaded machine a 2.4 MB
+bgr8 frame was lost 200 times in a row. So the module's vision_node runs with
+``reliable:=true`` and the tests publish reliably (these tests are about what the node
+answers, not about the transport); only the overload test's own node keeps the default
+best-effort subscription. Every exchange still re-publishes until the answer for that
+frame's stamp arrives.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import pytest
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from xyt_interfaces.msg import Centroid  # noqa: E402
 from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
@@ -29,9 +33,20 @@ TOL_PX = 0.03
 class Exchange:
     """Publishes images and matches the centroids that come back by stamp."""
 
-    def __init__(self, ros, image_topic="/camera/image_raw", centroid_topic="/xyt/centroid"):
+    def __init__(
+        self,
+        ros,
+        image_topic="/camera/image_raw",
+        centroid_topic="/xyt/centroid",
+        reliable=True,
+    ):
         self.ros = ros
-        self.pub = ros.node.create_publisher(Image, image_topic, qos_profile_sensor_data)
+        qos = (
+            QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+            if reliable
+            else qos_profile_sensor_data
+        )
+        self.pub = ros.node.create_publisher(Image, image_topic, qos)
         self.lock = threading.Lock()
         self.centroids: list[Centroid] = []
         self.event = threading.Event()
@@ -77,7 +92,7 @@ class Exchange:
 
 @pytest.fixture(scope="module")
 def vision():
-    proc = NodeProcess("xyt_vision", "vision_node")
+    proc = NodeProcess("xyt_vision", "vision_node", params={"reliable": True})
     yield proc
     assert proc.stop() in (0, -2, 130), proc.output()
 
@@ -172,7 +187,7 @@ def test_overload_drops_the_oldest_and_reports_it(ros):
         params={"queue_size": 1, "fault_processing_delay": 0.3},
     )
     try:
-        ex = Exchange(ros, "/overload/image", "/overload/centroid")
+        ex = Exchange(ros, "/overload/image", "/overload/centroid", reliable=False)
         diags = ros.collect(DiagnosticArray, "/diagnostics")
         frame = array_to_image_fields(MicroscopeRenderer(seed=5).render(500.0, 400.0), "mono8")
         first = ex.ask(ex.image(frame))  # the node is up and matched
