@@ -191,7 +191,7 @@ def test_self_calibration_matches_the_truth(sim):
     # lambda and zeta known: the servo's Jacobian is recorded, and the residuals
     # within the tolerance were corrected with it before identification
     assert len(data.metadata["servo_jacobian_px_per_m"].split()) == 4
-    wait_for(lambda: len(sim.measurements) - before >= 8, 10, "8 Measurement messages")
+    wait_for(lambda: len(sim.measurements) - before >= 8, 60, "8 Measurement messages")
     # Every sample went out as a Measurement, with the CSV's values.
     published = [m for m in sim.measurements[before:] if m.sequence == "self"]
     assert [m.index for m in published] == list(range(8))

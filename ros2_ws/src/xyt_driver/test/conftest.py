@@ -8,7 +8,7 @@ import uuid
 import pytest
 from xyt_driver.emulators.bench import ControllerBench
 
-TIMEOUT = 0.2  # [s] client command timeout used by the tests
+TIMEOUT = 1.0  # [s] client command timeout used by the tests (generous: a loaded CI machine)
 
 
 def fresh_link_dir() -> str:

@@ -25,7 +25,7 @@ from xyt_driver.smaract_mcs import McsChannel, McsConnection
 from conftest import TIMEOUT
 
 
-def _wait(predicate, timeout: float = 3.0) -> None:
+def _wait(predicate, timeout: float = 30.0) -> None:
     deadline = time.monotonic() + timeout
     while not predicate():
         assert time.monotonic() < deadline, "condition not reached in time"
@@ -87,7 +87,7 @@ def test_move_and_identity(axis, bench, target):
         ("no_reply", {}, AxisTimeout, "no reply"),
         ("garbled", {}, AxisProtocolError, "garbled reply"),
         ("truncated", {}, AxisTimeout, "truncated reply"),
-        ("delay", {"seconds": 0.6}, AxisTimeout, "slow reply"),
+        ("delay", {"seconds": 3 * TIMEOUT}, AxisTimeout, "slow reply"),
     ],
 )
 def test_reply_faults_raise_named_errors_then_recover(

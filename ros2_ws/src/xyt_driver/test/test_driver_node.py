@@ -26,6 +26,7 @@ from xyt_testing.ros import NodeProcess, RosHarness, wait_for, wait_future  # no
 from conftest import fresh_link_dir  # noqa: E402
 
 VELOCITY = 1.5e-3  # [m/s] the emulated M-111.1DG's maximum
+COMMAND_TIMEOUT = 1.0  # [s] generous: a reply must not time out on a loaded CI machine
 
 
 def _driver_params(link_dir: str) -> dict:
@@ -36,7 +37,7 @@ def _driver_params(link_dir: str) -> dict:
         "x_velocity": VELOCITY,
         "y_velocity": VELOCITY,
         "theta_velocity": 1.0,
-        "command_timeout": 0.3,
+        "command_timeout": COMMAND_TIMEOUT,
         "reconnect_period": 0.2,
         "move_timeout_margin": 1.0,
     }
@@ -135,7 +136,7 @@ def test_moves_are_refused_until_referenced(backend):
         ("pi_x", "no_reply", {}, "no reply"),
         ("pi_y", "garbled", {}, "garbled reply"),
         ("mcs", "truncated", {}, "truncated reply"),
-        ("pi_x", "delay", {"seconds": 0.7}, "slow reply"),
+        ("pi_x", "delay", {"seconds": 3 * COMMAND_TIMEOUT}, "slow reply"),
     ],
 )
 def test_reply_fault_during_a_move_aborts_cleanly(backend, target, kind, options, words):

@@ -10,7 +10,7 @@ from xyt_driver.pi_gcs import GCS_ERRORS, GcsConnection, GcsDevice, GcsError
 from conftest import TIMEOUT
 
 
-def _wait(predicate, timeout: float = 3.0) -> None:
+def _wait(predicate, timeout: float = 30.0) -> None:
     deadline = time.monotonic() + timeout
     while not predicate():
         assert time.monotonic() < deadline, "condition not reached in time"

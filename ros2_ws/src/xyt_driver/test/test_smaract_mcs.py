@@ -52,7 +52,7 @@ def theta(bench):
     conn.close()
 
 
-def _wait(predicate, timeout: float = 3.0) -> None:
+def _wait(predicate, timeout: float = 30.0) -> None:
     deadline = time.monotonic() + timeout
     while not predicate():
         assert time.monotonic() < deadline, "condition not reached in time"

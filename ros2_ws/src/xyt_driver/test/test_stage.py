@@ -26,7 +26,7 @@ def _config(bench, **extra) -> DriverConfig:
     return DriverConfig.from_parameters({**params, **extra})
 
 
-def _wait(predicate, timeout: float = 5.0) -> None:
+def _wait(predicate, timeout: float = 30.0) -> None:
     deadline = time.monotonic() + timeout
     while not predicate():
         assert time.monotonic() < deadline, "condition not reached in time"

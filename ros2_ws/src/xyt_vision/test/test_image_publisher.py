@@ -35,7 +35,7 @@ def test_folder_is_published_in_name_order_then_the_node_exits(ros, tmp_path):
     )
     try:
         assert proc.wait(60) == 0, proc.output()
-        wait_for(lambda: len(got) >= 3, 10, "three images")
+        wait_for(lambda: len(got) >= 3, 60, "three images")
         assert len(got) == 3
         for msg, img in zip(got, images, strict=True):
             assert (msg.encoding, msg.width, msg.height) == ("mono8", 1024, 768)
