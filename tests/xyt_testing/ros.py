@@ -26,23 +26,9 @@ from rclpy.qos import QoSProfile
 from xyt_calibration.rclpy_fixes import SafeActionClient
 from xyt_calibration.ros_domain import claim_domain_id
 
-DEFAULT_TIMEOUT = 30.0
+from xyt_testing.wait import DEFAULT_TIMEOUT, WaitTimeout, wait_for
 
-
-class WaitTimeout(AssertionError):
-    """A test wait ran out of time."""
-
-
-def wait_for(predicate: Callable[[], Any], timeout: float = DEFAULT_TIMEOUT, what: str = "") -> Any:
-    """Poll `predicate` (cheaply, every 10 ms) until it is truthy; return its value."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise WaitTimeout(f"timed out after {timeout:.0f} s waiting for {what or predicate}")
-        time.sleep(0.01)
+__all__ = ["DEFAULT_TIMEOUT", "WaitTimeout", "wait_for"]  # re-exported for the ROS tests
 
 
 def wait_future(future: Any, timeout: float = DEFAULT_TIMEOUT, what: str = "future") -> Any:

@@ -21,15 +21,9 @@ from xyt_driver.axes import (
 from xyt_driver.emulators.faults import ControlError, send_control
 from xyt_driver.pi_gcs import GcsConnection, GcsDevice
 from xyt_driver.smaract_mcs import McsChannel, McsConnection
+from xyt_testing.wait import wait_for
 
 from conftest import TIMEOUT
-
-
-def _wait(predicate, timeout: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, "condition not reached in time"
-        time.sleep(0.01)
 
 
 def _make_axis(bench, target: str):
@@ -41,7 +35,7 @@ def _make_axis(bench, target: str):
         axis = LinearAxis(GcsDevice(conn), f"stage_{target[-1]}_joint", velocity=1.5e-3)
     axis.connect()
     axis.reference()
-    _wait(axis.is_referenced)
+    wait_for(axis.is_referenced)
     return axis
 
 
@@ -69,7 +63,7 @@ def axis(bench, target):
 
 def _still_works(axis, bench, target):
     axis.move_to(1e-4)
-    _wait(axis.on_target)
+    wait_for(axis.on_target)
     assert axis.position() == pytest.approx(1e-4, abs=1e-7)
     assert axis.position() == pytest.approx(_truth(bench, target), abs=1e-7)
 

@@ -6,15 +6,9 @@ import time
 
 import pytest
 from xyt_driver.pi_gcs import GCS_ERRORS, GcsConnection, GcsDevice, GcsError
+from xyt_testing.wait import wait_for
 
 from conftest import TIMEOUT
-
-
-def _wait(predicate, timeout: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, "condition not reached in time"
-        time.sleep(0.01)
 
 
 @pytest.fixture
@@ -29,7 +23,7 @@ def _referenced(device: GcsDevice) -> GcsDevice:
     device.set_reference_mode(True)
     device.set_servo(True)
     device.start_reference("FRF")
-    _wait(device.is_referenced)
+    wait_for(device.is_referenced)
     return device
 
 
@@ -50,13 +44,13 @@ def test_servo_and_reference_moves(x, bench):
     x.start_reference("FRF")
     assert not x.is_ready()  # #7 busy while referencing
     assert x.status_register() & (1 << 14)
-    _wait(x.is_referenced)
+    wait_for(x.is_referenced)
     assert x.is_ready()
     assert x.position() == pytest.approx(0.0)  # reference switch at 0 mm
     x.set_parameter(0x0A, 50.0)  # raise the velocity limit so the test is quick
     x.set_velocity(50e-3)
     x.start_reference("FNL")
-    _wait(x.is_referenced)
+    wait_for(x.is_referenced)
     assert x.position() == pytest.approx(-7.5e-3)
     assert x.status_register() & 1  # negative limit switch
 
@@ -80,10 +74,10 @@ def test_moves_in_si_units_with_mm_on_the_wire(x, bench):
     assert x.target() == pytest.approx(2.5e-4)
     assert bench.pi_x.target == pytest.approx(0.25)  # the controller holds mm
     assert x.is_moving() and not x.on_target()
-    _wait(x.on_target)
+    wait_for(x.on_target)
     assert x.position() == pytest.approx(2.5e-4, abs=1e-10)
     x.move_relative(-1e-4)
-    _wait(x.on_target)
+    wait_for(x.on_target)
     assert x.position() == pytest.approx(1.5e-4, abs=1e-10)
     assert x.motion_status() == 0
     assert x.soft_limits() == (pytest.approx(-7.5e-3), pytest.approx(7.5e-3))
@@ -144,7 +138,7 @@ def test_daisy_chain_two_devices_one_port(chain_bench):
             _referenced(device)
         x.move_absolute(1e-4)
         y.move_absolute(-2e-4)
-        _wait(lambda: x.on_target() and y.on_target())
+        wait_for(lambda: x.on_target() and y.on_target())
         assert x.position() == pytest.approx(1e-4, abs=1e-10)
         assert y.position() == pytest.approx(-2e-4, abs=1e-10)
         assert chain_bench.pi_y.position == pytest.approx(-0.2)

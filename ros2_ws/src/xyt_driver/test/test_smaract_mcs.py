@@ -18,6 +18,7 @@ from xyt_driver.smaract_mcs import (
     mcs_angle_to_rad,
     rad_to_mcs_angle,
 )
+from xyt_testing.wait import wait_for
 
 from conftest import TIMEOUT
 
@@ -52,13 +53,6 @@ def theta(bench):
     conn.close()
 
 
-def _wait(predicate, timeout: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, "condition not reached in time"
-        time.sleep(0.01)
-
-
 def test_system_queries(theta, bench):
     conn = theta.connection
     assert bench.mcs.communication_mode == 0 and conn.communication_mode() == 0
@@ -75,14 +69,14 @@ def test_reference_then_moves_with_hold(theta):
     assert theta.speed() == pytest.approx(math.radians(100.0))
     assert not theta.physical_position_known()
     theta.find_reference(direction=0, auto_zero=True)
-    _wait(theta.physical_position_known)
+    wait_for(theta.physical_position_known)
     assert theta.angle() == pytest.approx(0.0)
     theta.move_absolute(math.radians(-5.0), HOLD_FOREVER)
     assert theta.status() == STATUS_TARGETING
-    _wait(lambda: theta.status() == STATUS_HOLDING)
+    wait_for(lambda: theta.status() == STATUS_HOLDING)
     assert theta.angle() == pytest.approx(math.radians(-5.0), abs=1e-7)
     theta.move_relative(math.radians(7.5), hold_time_ms=0)
-    _wait(lambda: theta.status() == STATUS_STOPPED)
+    wait_for(lambda: theta.status() == STATUS_STOPPED)
     assert theta.angle() == pytest.approx(math.radians(2.5), abs=1e-7)
 
 

@@ -8,6 +8,7 @@ import pytest
 from xyt_driver.axes import AxisError
 from xyt_driver.driver_config import DriverConfig
 from xyt_driver.stage import Stage
+from xyt_testing.wait import wait_for
 
 
 def _config(bench, **extra) -> DriverConfig:
@@ -26,13 +27,6 @@ def _config(bench, **extra) -> DriverConfig:
     return DriverConfig.from_parameters({**params, **extra})
 
 
-def _wait(predicate, timeout: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, "condition not reached in time"
-        time.sleep(0.01)
-
-
 @pytest.fixture
 def stage(bench):
     stage = Stage(_config(bench, x_max=5e-3))
@@ -43,7 +37,7 @@ def stage(bench):
 
 def _referenced(stage: Stage) -> Stage:
     stage.start_reference([True, True, True])
-    _wait(lambda: all(stage.poll_referenced([True, True, True])))
+    wait_for(lambda: all(stage.poll_referenced([True, True, True])))
     return stage
 
 
@@ -62,7 +56,7 @@ def test_move_sample_and_arrival(stage, bench):
     start = tuple(stage.sample().positions)
     assert stage.travel_time(start, targets) == pytest.approx(2e-4 / 1.5e-3)
     stage.move(targets)
-    _wait(lambda: stage.arrived(stage.sample(with_status=True), targets))
+    wait_for(lambda: stage.arrived(stage.sample(with_status=True), targets))
     sample = stage.sample(with_status=True)
     assert sample.positions == pytest.approx(list(targets), abs=1e-7)
     assert sample.velocities == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)
@@ -76,7 +70,7 @@ def test_daisy_chain_shares_one_port(chain_bench):
         assert len(stage.ports) == 2 and len(stage.ports[0].joints) == 2
         _referenced(stage)
         stage.move((1e-4, 2e-4, 0.0))
-        _wait(lambda: stage.arrived(stage.sample(with_status=True), (1e-4, 2e-4, 0.0)))
+        wait_for(lambda: stage.arrived(stage.sample(with_status=True), (1e-4, 2e-4, 0.0)))
         assert chain_bench.pi_y.position == pytest.approx(0.2)
     finally:
         stage.close()
@@ -85,7 +79,7 @@ def test_daisy_chain_shares_one_port(chain_bench):
 def test_lost_port_reconnects_and_halts_a_leftover_motion(stage, bench):
     _referenced(stage)
     stage.move((3e-3, 0.0, 0.0))
-    _wait(lambda: bench.pi_x.moving)
+    wait_for(lambda: bench.pi_x.moving)
     bench.inject("pi_x", "disconnect")
     assert bench.port("pi_x").wait_connected(False)
     sample = stage.sample()
@@ -97,7 +91,7 @@ def test_lost_port_reconnects_and_halts_a_leftover_motion(stage, bench):
     assert not stage.ports[0].connected and "cannot open" in stage.ports[0].reason
     bench.reconnect("pi_x")
     assert bench.port("pi_x").wait_connected(True)
-    _wait(lambda: (stage.connect_due(), stage.ports[0].connected)[1])
+    wait_for(lambda: (stage.connect_due(), stage.ports[0].connected)[1])
     assert stage.ports[0].reconnects == 1
     assert not bench.pi_x.moving and bench.pi_x.position < 3.0  # halted short of 3 mm
     assert stage.sample().positions[0] == pytest.approx(bench.pi_x.position * 1e-3)
@@ -114,7 +108,7 @@ def test_port_failing_repeatedly_counts_as_lost(bench):
         assert not stage.ports[2].connected
         assert "not responding (2 failed replies in a row" in stage.ports[2].reason
         bench.clear("mcs")
-        _wait(lambda: (stage.connect_due(), stage.ports[2].connected)[1])
+        wait_for(lambda: (stage.connect_due(), stage.ports[2].connected)[1])
         assert stage.sample().positions[2] is not None
     finally:
         stage.close()
