@@ -5,6 +5,8 @@
 - `Spinner`: one node spun on a background thread that survives a failing callback.
 - `take_over_clock`: a node's ROS clock set by the caller instead of by /clock.
 - `SideNode`: high-rate subscriptions (and /clock) of a busy node on a light executor.
+- `guard_lifecycle_transitions`: a lifecycle node that refuses an unavailable transition
+  instead of ending its spin.
 """
 
 from __future__ import annotations
@@ -121,6 +123,43 @@ def take_over_clock(node: Node) -> None:
         if not done.successful:
             raise RuntimeError(f"cannot take over the clock of {node.get_name()}: {done.reason}")
     node.get_clock()._set_ros_time_is_active(True)  # noqa: SLF001 - as TimeSource does
+
+
+def guard_lifecycle_transitions(node: Any) -> None:
+    """Make a `LifecycleNode` answer an unavailable transition with success=false.
+
+    rclpy (Jazzy 7.1) raises RCLError out of the executor when a ChangeState request
+    names a transition the current state does not have (`activate` while unconfigured,
+    say): the node's spin ends and the node dies on a client's mistake. The guarded
+    service checks the request against the current state's transitions first, logs
+    what was refused and why, and answers success=false.
+    """
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+    service = node._service_change_state
+    original = service.callback
+
+    def change_state(request: Any, response: Any) -> Any:
+        machine = node._state_machine
+        state = machine.current_state[1]
+        available = [(t[0], t[1]) for t in machine.available_transitions]
+        tid, label = request.transition.id, request.transition.label
+        wanted = label or str(tid)
+        if not any((label == name) if label else (tid == i) for i, name in available):
+            names = ", ".join(sorted({name for _, name in available})) or "none"
+            node.get_logger().warning(
+                f"lifecycle transition '{wanted}' refused: the '{state}' state has only {names}"
+            )
+            response.success = False
+            return response
+        try:
+            return original(request, response)
+        except _rclpy.RCLError as exc:
+            node.get_logger().error(f"lifecycle transition '{wanted}' failed: {exc}")
+            response.success = False
+            return response
+
+    service.callback = change_state
 
 
 class SideNode:

@@ -38,3 +38,4 @@ driver_node:
     reference_timeout: 60.0   # [s]
     reconnect_period: 0.5     # [s]
     unresponsive_after: 3     # failed replies in a row before a port counts as lost
+    autostart: true           # configure + activate at start; false: wait for lifecycle transitions

@@ -49,6 +49,11 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "reference_timeout": (60.0, "[s] limit for a reference move"),
     "reconnect_period": (0.5, "[s] between attempts to reopen a lost port"),
     "unresponsive_after": (3, "consecutive failed replies after which a port counts as lost"),
+    "autostart": (
+        True,
+        "configure (open the ports) and activate (enable motion) at start; "
+        "false: wait for the lifecycle transitions",
+    ),
 }
 
 JOINTS = ("x", "y", "theta")

@@ -21,11 +21,17 @@ Behaviour
   reconnecting never moves a stage. Joint states then carry the joints that
   could be read.
 
-A plain Node, not a lifecycle node: without ros2cli/launch (the embedded set-up)
-nothing would drive the transitions, and sim_stage offers the same interface
-unmanaged. The lifecycle guarantees are kept: parameters are validated before
-the ports open, the ports open before the interface is offered, and motion
-only ever starts from a goal.
+A lifecycle (managed) node. Parameters are validated on construction, before
+any port is opened. `configure` opens the ports (and `cleanup` closes them);
+`activate` enables motion and `deactivate` disables it, stopping the stages and
+aborting a running goal. With `autostart` (default true) the node configures and
+activates itself at start, so a bench without a lifecycle manager (or without
+ros2cli, as in the embedded set-up) needs nothing more. Outside the active
+state, move and reference goals are refused with the state named; joint states
+and diagnostics are published whenever the ports are open (inactive or active);
+`/xyt/stop` is always answered. A transition the current state does not have is
+refused (success=false, logged), never fatal (`rclpy_fixes.guard_lifecycle_transitions`).
+sim_stage offers the same interface unmanaged.
 """
 
 from __future__ import annotations
@@ -42,11 +48,12 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.duration import Duration
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from xyt_calibration.kinematics import JointLimits, UnreachableError
 from xyt_calibration.node_runner import parameter_help, run_node
+from xyt_calibration.rclpy_fixes import guard_lifecycle_transitions
 from xyt_interfaces.action import MoveJoints, Reference
 from xyt_interfaces.srv import GetControllerInfo
 
@@ -67,12 +74,13 @@ class _Goal:
     sent_at: float = math.inf  # monotonic time the motion commands went out
     cancel: threading.Event = field(default_factory=threading.Event)
     stop: threading.Event = field(default_factory=threading.Event)
+    stop_reason: str = "stopped by /xyt/stop"
     wake: threading.Event = field(default_factory=threading.Event)
     fault: AxisError | None = None
     stop_took: float | None = None  # [s] cancel request → stop commands acknowledged
 
 
-class DriverNode(Node):
+class DriverNode(LifecycleNode):
     """The stage driver; see the module docstring."""
 
     def __init__(self, **kwargs: object) -> None:
@@ -86,15 +94,20 @@ class DriverNode(Node):
         self.config = DriverConfig.from_parameters(
             {name: self.get_parameter(name).value for name in PARAMETERS}
         )
-        self.stage = Stage(self.config, log=self._log)
+        self.stage = Stage(self.config, log=self._log)  # its ports open on configure
+        self._stage_used = False  # a cleaned-up stage is replaced on the next configure
+        self._configured = False  # ports open: inactive or active
+        self._active = False  # motion enabled
+        # opening and closing the ports exclude the polling and the reconnecting (which
+        # must not exclude each other: a retry never holds up the polling)
+        self._poll_lock = threading.Lock()
+        self._connect_lock = threading.Lock()
         self._goal: _Goal | None = None
         self._goal_lock = threading.Lock()
         self._latest: Sample | None = None
         self._published = 0
         self._rate_window = (time.monotonic(), 0)
         self._rate = 0.0
-
-        self.stage.connect_due()  # "configure": open the ports before offering the interface
 
         io_group = MutuallyExclusiveCallbackGroup()  # serial polling: one cycle at a time
         connect_group = MutuallyExclusiveCallbackGroup()  # retries never hold up the polling
@@ -128,8 +141,91 @@ class DriverNode(Node):
         self.create_service(
             GetControllerInfo, "/xyt/controller_info", self._on_info, callback_group=group
         )
+        guard_lifecycle_transitions(self)
+        if self.config["autostart"]:
+            self.trigger_configure()
+            self.trigger_activate()
+        else:
+            self.get_logger().info("unconfigured: waiting for the 'configure' transition")
+
+    # -- lifecycle --------------------------------------------------------------
+
+    @property
+    def lifecycle_state(self) -> str:
+        """The current lifecycle state's label (unconfigured, inactive, active, ...)."""
+        return self._state_machine.current_state[1]
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Open the ports (a port that is down is retried every reconnect_period)."""
+        with self._poll_lock, self._connect_lock:
+            if self._stage_used:
+                self.stage = Stage(self.config, log=self._log)
+            self._stage_used = True
+            self.stage.connect_due()
+            self._configured = True
         ports = ", ".join(f"{p.url} ({'up' if p.connected else 'down'})" for p in self.stage.ports)
-        self.get_logger().info(f"driver up: {ports}")
+        self.get_logger().info(f"configured (motion disabled until activated): {ports}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Enable motion: goals are accepted from now on."""
+        self._active = True
+        self.get_logger().info("active: motion enabled")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Disable motion: stop the stages and abort a running goal."""
+        self._active = False
+        self._halt("driver_node deactivated")
+        self.get_logger().info("inactive: motion disabled")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Close the ports."""
+        self._close()
+        self.get_logger().info("unconfigured: ports closed")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the stages and close the ports."""
+        self._active = False
+        self._halt("driver_node shut down")
+        self._close()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """A transition failed: stop, close the ports, and go back to unconfigured."""
+        self._active = False
+        self._halt("driver_node lifecycle error")
+        self._close()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _halt(self, reason: str) -> None:
+        """Stop the stages (if the ports are open) and end a running goal with `reason`."""
+        goal = self._goal
+        if goal is not None:
+            goal.stop_reason = reason
+            goal.stop.set()
+            goal.wake.set()
+        if self._configured:
+            problems = self.stage.stop_all()
+            if problems:
+                self.get_logger().error(f"{reason}: stop incomplete: {'; '.join(problems)}")
+
+    def _close(self) -> None:
+        with self._poll_lock, self._connect_lock:
+            self._configured = False
+            self.stage.close()
+            self._latest = None
+
+    def _inactive(self) -> str:
+        """Why motion is refused in this lifecycle state ('' when active)."""
+        if self._active:
+            return ""
+        return (
+            f"driver_node is {self.lifecycle_state}: motion needs the active state "
+            "(lifecycle transitions 'configure', then 'activate')"
+        )
 
     def _log(self, level: str, message: str) -> None:
         # one call site per severity: rclpy refuses a severity change at one site
@@ -150,19 +246,24 @@ class DriverNode(Node):
 
     def _reconnect(self) -> None:
         try:
-            self.stage.connect_due()
+            with self._connect_lock:
+                if self._configured:
+                    self.stage.connect_due()
         except Exception:  # noqa: BLE001 - a bug in one attempt must not stop the driver
             self.get_logger().error(f"reconnect attempt failed:\n{traceback.format_exc()}")
 
     def _poll_once(self) -> None:
-        goal = self._goal
-        sample = self.stage.sample(with_status=goal is not None)
-        if goal is not None and sample.faults and goal.fault is None:
-            goal.fault = sample.faults[0]
-        self._latest = sample
-        if goal is not None:
-            goal.wake.set()
-        self._publish_joint_state(sample)
+        with self._poll_lock:
+            if not self._configured:
+                return
+            goal = self._goal
+            sample = self.stage.sample(with_status=goal is not None)
+            if goal is not None and sample.faults and goal.fault is None:
+                goal.fault = sample.faults[0]
+            self._latest = sample
+            if goal is not None:
+                goal.wake.set()
+            self._publish_joint_state(sample)
 
     def _publish_joint_state(self, sample: Sample) -> None:
         read = [i for i, p in enumerate(sample.positions) if p is not None]
@@ -243,6 +344,8 @@ class DriverNode(Node):
         return ", ".join(f"{j.name} disconnected ({j.port.reason})" for j in down)
 
     def _move_refusal(self, targets: tuple[float, ...], timeout: float) -> tuple[str, int]:
+        if self._inactive():
+            return self._inactive(), 0
         if not all(math.isfinite(v) for v in (*targets, timeout)):
             return f"non-finite goal {targets}, timeout {timeout}", 0
         if timeout < 0:
@@ -328,7 +431,7 @@ class DriverNode(Node):
             if goal.cancel.is_set() or handle.is_cancel_requested:
                 return self._canceled(handle, goal, result)
             if goal.stop.is_set():
-                return self._abort(handle, goal, result, "stopped by /xyt/stop", 10)
+                return self._abort(handle, goal, result, goal.stop_reason, 10)
             if goal.fault is not None:
                 return self._abort(
                     handle, goal, result, self._stop_after(goal.fault), goal.fault.code
@@ -365,6 +468,8 @@ class DriverNode(Node):
         which = [request.x, request.y, request.theta]
         result = Reference.Result()
         result.referenced = [j.referenced for j in self.stage.joints]
+        if self._inactive():
+            return self._refuse(handle, result, self._inactive())
         if not any(which):
             return self._refuse(handle, result, "no axis selected")
         down = self._unavailable(which)
@@ -389,7 +494,7 @@ class DriverNode(Node):
                 if goal.cancel.is_set() or handle.is_cancel_requested:
                     return self._canceled(handle, goal, result)
                 if goal.stop.is_set():
-                    return self._abort(handle, goal, result, "stopped by /xyt/stop")
+                    return self._abort(handle, goal, result, goal.stop_reason)
                 if goal.fault is not None:
                     return self._abort(handle, goal, result, self._stop_after(goal.fault))
                 try:
@@ -411,6 +516,10 @@ class DriverNode(Node):
     # -- services ---------------------------------------------------------------
 
     def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self._configured:
+            response.success = True
+            response.message = "ports closed (driver_node unconfigured): nothing can move"
+            return response
         problems = self.stage.stop_all()
         goal = self._goal
         if goal is not None:
@@ -446,7 +555,9 @@ class DriverNode(Node):
         for joint in self.stage.joints:
             port = joint.port
             recent = joint.last_error_time is not None and now - joint.last_error_time < 10.0
-            if not port.connected:
+            if not self._configured:
+                level, message = DiagnosticStatus.WARN, "port closed (driver_node unconfigured)"
+            elif not port.connected:
                 level, message = DiagnosticStatus.ERROR, f"disconnected: {port.reason}"
             elif recent:
                 level, message = DiagnosticStatus.WARN, f"connected; last error: {joint.last_error}"
@@ -486,13 +597,26 @@ class DriverNode(Node):
             KeyValue(key="target_rate_hz", value=f"{target:.2f}"),
         ]
         array.status.append(rate)
+        state = self.lifecycle_state
+        lifecycle = DiagnosticStatus(
+            level=DiagnosticStatus.OK if self._active else DiagnosticStatus.WARN,
+            name=f"{NODE_NAME}: lifecycle",
+            hardware_id=NODE_NAME,
+            message=f"{state}: motion {'enabled' if self._active else 'disabled'}",
+        )
+        lifecycle.values = [
+            KeyValue(key="state", value=state),
+            KeyValue(key="ports_open", value=str(self._configured).lower()),
+            KeyValue(key="motion_enabled", value=str(self._active).lower()),
+        ]
+        array.status.append(lifecycle)
         self._diag_pub.publish(array)
 
     def shutdown(self) -> None:
-        """Stop a running goal's motion and close the ports."""
-        if self._goal is not None:
+        """Stop a running goal's motion and close the ports (the process is ending)."""
+        if self._goal is not None and self._configured:
             self.stage.stop_all()
-        self.stage.close()
+        self._close()
 
 
 def main(argv: list[str] | None = None) -> int:
