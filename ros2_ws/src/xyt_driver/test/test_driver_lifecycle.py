@@ -9,8 +9,6 @@ starts from, so the tests do not depend on their order.
 
 from __future__ import annotations
 
-import os
-
 import pytest
 
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
@@ -21,10 +19,8 @@ from interface_suite import assert_still, latest, offset, position, send, wait_m
 from lifecycle_msgs.msg import Transition  # noqa: E402
 from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
-from test_driver_node import Driver, _driver_params  # noqa: E402
-from xyt_testing.ros import NodeProcess, RosHarness, wait_for  # noqa: E402
-
-from conftest import fresh_link_dir  # noqa: E402
+from test_driver_node import Driver, driver_on_emulators  # noqa: E402
+from xyt_testing.ros import wait_for  # noqa: E402
 
 # the transitions that lead from each state towards each other one
 PATH = {
@@ -70,35 +66,8 @@ class Managed(Driver):
 
 @pytest.fixture(scope="module")
 def managed():
-    link_dir = fresh_link_dir()
-    emulators = NodeProcess("xyt_driver", "emulate_controllers", ["--link-dir", link_dir])
-    ros = node = None
-    try:
-        control = os.path.join(link_dir, "control.sock")
-        wait_for(lambda: os.path.exists(control), 60, "the emulators' control socket")
-        params = {**_driver_params(link_dir), "autostart": False}
-        node = NodeProcess("xyt_driver", "driver_node", params=params)
-        ros = RosHarness("driver_lifecycle_test")
-        driver = Managed(
-            ros=ros,
-            alive=lambda: node.returncode is None,
-            tolerance=(5e-7, 5e-7, 1e-5),
-            short=(1e-4, 1e-4, 0.05),
-            long=(4e-3, 3e-3, 1.5),
-            beyond=(0.02, 0.0, 0.0),
-        )
-        driver.control, driver.node = control, node
+    with driver_on_emulators("driver_lifecycle_test", Managed, autostart=False) as driver:
         yield driver
-    finally:
-        code = None
-        try:
-            if ros is not None:
-                ros.close()
-            if node is not None:
-                code = node.stop()
-        finally:
-            emulators.stop()
-        assert code in (None, 0), node.output()[-3000:]
 
 
 def _connected(managed: Managed) -> list[bool]:

@@ -9,6 +9,8 @@ nonsensical parameters at start.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import pytest
 
@@ -63,8 +65,11 @@ class Driver(Backend):
         return self.ros.send_goal(client, Reference.Goal(x=x, y=y, theta=theta))
 
 
-@pytest.fixture(scope="module")
-def backend():
+@contextmanager
+def driver_on_emulators(
+    harness: str, kind: type[Driver] = Driver, **overrides: object
+) -> Iterator[Driver]:
+    """The emulators and driver_node (with parameter `overrides`), each its own process."""
     link_dir = fresh_link_dir()
     emulators = NodeProcess("xyt_driver", "emulate_controllers", ["--link-dir", link_dir])
     ros = None
@@ -72,9 +77,10 @@ def backend():
     try:
         control = os.path.join(link_dir, "control.sock")
         wait_for(lambda: os.path.exists(control), 60, "the emulators' control socket")
-        node = NodeProcess("xyt_driver", "driver_node", params=_driver_params(link_dir))
-        ros = RosHarness("driver_node_test")
-        driver = Driver(
+        params = {**_driver_params(link_dir), **overrides}
+        node = NodeProcess("xyt_driver", "driver_node", params=params)
+        ros = RosHarness(harness)
+        driver = kind(
             ros=ros,
             alive=lambda: node.returncode is None,
             tolerance=(5e-7, 5e-7, 1e-5),
@@ -83,9 +89,6 @@ def backend():
             beyond=(0.02, 0.0, 0.0),
         )
         driver.control, driver.node = control, node
-        latest(driver)
-        res = ros.result(driver.reference())
-        assert res.status == GoalStatus.STATUS_SUCCEEDED, res.result.message
         yield driver
     finally:
         code = None
@@ -97,6 +100,15 @@ def backend():
         finally:
             emulators.stop()
         assert code in (None, 0), node.output()[-3000:]
+
+
+@pytest.fixture(scope="module")
+def backend():
+    with driver_on_emulators("driver_node_test") as driver:
+        latest(driver)
+        res = driver.ros.result(driver.reference())
+        assert res.status == GoalStatus.STATUS_SUCCEEDED, res.result.message
+        yield driver
 
 
 # -- driver only --------------------------------------------------------------------------
