@@ -1,4 +1,10 @@
-"""Replaying a session's raw images through a fresh vision_node reproduces its centroids."""
+"""Replaying a session's raw images through a fresh vision_node reproduces its centroids.
+
+The camera here publishes reliably and vision_node subscribes with ``reliable:=true``
+(the bag keeps the offered QoS, so the replay is reliable too): best-effort 786 kB
+frames are lost by Fast DDS's default transports often enough on a loaded machine
+to starve a test (see xyt_vision/config/fastdds_large_images.xml).
+"""
 
 from __future__ import annotations
 
@@ -11,7 +17,7 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 
 from rclpy.node import Node  # noqa: E402
-from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from xyt_calibration.bag import BagReader, stamp_to_ns  # noqa: E402
 from xyt_calibration.record_session import SessionRecorder  # noqa: E402
@@ -24,12 +30,13 @@ from xyt_vision.render import MicroscopeRenderer  # noqa: E402
 pytestmark = pytest.mark.ros
 
 FRAMES = 6
+RELIABLE = {"reliable": True}  # vision_node's image subscription
 FIELDS = ("found", "u", "v", "u_binary", "v_binary", "radius", "circularity", "contrast")
 
 
 def publish_until(pub, msg, seen, timeout: float = 30.0) -> None:
-    """Publish a best-effort frame, again every 0.5 s, until `seen()` (a camera's frames
-    published while discovery is still matching the subscriber are lost)."""
+    """Publish a frame, again every 0.5 s, until `seen()` (a camera's frames published
+    while discovery is still matching the subscriber are lost)."""
     deadline = time.monotonic() + timeout
     while True:
         pub.publish(msg)
@@ -43,12 +50,13 @@ def publish_until(pub, msg, seen, timeout: float = 30.0) -> None:
 
 def test_replayed_images_give_the_recorded_centroids(ros, tmp_path):
     renderer = MicroscopeRenderer(seed=4)
-    image_pub = ros.node.create_publisher(Image, "/camera/image_raw", qos_profile_sensor_data)
+    camera_qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+    image_pub = ros.node.create_publisher(Image, "/camera/image_raw", camera_qos)
     live = ros.collect(Centroid, "/xyt/centroid", 100)
     rec_node = Node("recorder", context=ros.context)
     ros.executor.add_node(rec_node)
     path = tmp_path / "session"
-    vision = NodeProcess("xyt_vision", "vision_node", log_dir=tmp_path)
+    vision = NodeProcess("xyt_vision", "vision_node", params=RELIABLE, log_dir=tmp_path)
     try:
         wait_for(lambda: image_pub.get_subscription_count() >= 1, 60, "vision_node subscribed")
         wait_for(lambda: rec_node.count_publishers("/xyt/centroid") >= 1, 60, "vision_node up")
@@ -85,7 +93,9 @@ def test_replayed_images_give_the_recorded_centroids(ros, tmp_path):
     assert all(c.found for c in recorded.values())
 
     replayed = ros.collect(Centroid, "/xyt/centroid", 100)
-    fresh = NodeProcess("xyt_vision", "vision_node", log_dir=tmp_path)  # a fresh graph
+    fresh = NodeProcess(  # a fresh graph
+        "xyt_vision", "vision_node", params=RELIABLE, log_dir=tmp_path
+    )
     player_node = Node("player", context=ros.context)
     try:
         with SessionPlayer(
