@@ -4,9 +4,9 @@ Best-effort images of 786 kB to 2.4 MB are often lost between processes with Fas
 default transports (see config/fastdds_large_images.xml); on a loaded machine a 2.4 MB
 bgr8 frame was lost 200 times in a row. So the module's vision_node runs with
 ``reliable:=true`` and the tests publish reliably (these tests are about what the node
-answers, not about the transport); only the overload test's own node keeps the default
-best-effort subscription. Every exchange still re-publishes until the answer for that
-frame's stamp arrives.
+answers, not about the transport). The default best-effort subscription has a test of
+its own, with frames small enough for any transport. Every exchange still re-publishes
+until the answer for that frame's stamp arrives.
 """
 
 from __future__ import annotations
@@ -184,10 +184,10 @@ def test_overload_drops_the_oldest_and_reports_it(ros):
         "xyt_vision",
         "vision_node",
         ["--ros-args", *remap],
-        params={"queue_size": 1, "fault_processing_delay": 0.3},
+        params={"queue_size": 1, "fault_processing_delay": 0.3, "reliable": True},
     )
     try:
-        ex = Exchange(ros, "/overload/image", "/overload/centroid", reliable=False)
+        ex = Exchange(ros, "/overload/image", "/overload/centroid")
         diags = ros.collect(DiagnosticArray, "/diagnostics")
         frame = array_to_image_fields(MicroscopeRenderer(seed=5).render(500.0, 400.0), "mono8")
         first = ex.ask(ex.image(frame))  # the node is up and matched
@@ -243,6 +243,21 @@ def test_overload_drops_the_oldest_and_reports_it(ros):
         assert stamps == sorted(stamps)
         assert stamps[-1] > first.header.stamp.nanosec
         assert ex.ask(ex.image(frame)).found  # and the node carries on
+    finally:
+        assert proc.stop() in (0, -2, 130), proc.output()
+
+
+def test_the_default_best_effort_subscription_answers(ros):
+    """Without `reliable`, vision_node takes sensor-data (best-effort) images."""
+    remap = ["-r", "__node:=vision_best_effort", "-r", "/camera/image_raw:=/best_effort/image"]
+    remap += ["-r", "/xyt/centroid:=/best_effort/centroid"]
+    proc = NodeProcess("xyt_vision", "vision_node", ["--ros-args", *remap])
+    try:
+        ex = Exchange(ros, "/best_effort/image", "/best_effort/centroid", reliable=False)
+        blank = array_to_image_fields(np.full((96, 128), 128, np.uint8), "mono8")  # 12 kB
+        c = ex.ask(ex.image(blank, frame_id="small"))
+        assert not c.found and c.reason.startswith("blank image"), c.reason
+        assert c.header.frame_id == "small"
     finally:
         assert proc.stop() in (0, -2, 130), proc.output()
 
