@@ -175,7 +175,8 @@ class DriverNode(LifecycleNode):
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Disable motion: stop the stages and abort a running goal."""
-        self._active = False
+        with self._goal_lock:  # no goal claims the stages after this (see _claim)
+            self._active = False
         self._halt("driver_node deactivated")
         self.get_logger().info("inactive: motion disabled")
         return super().on_deactivate(state)
@@ -188,14 +189,16 @@ class DriverNode(LifecycleNode):
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Stop the stages and close the ports."""
-        self._active = False
+        with self._goal_lock:
+            self._active = False
         self._halt("driver_node shut down")
         self._close()
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         """A transition failed: stop, close the ports, and go back to unconfigured."""
-        self._active = False
+        with self._goal_lock:
+            self._active = False
         self._halt("driver_node lifecycle error")
         self._close()
         return TransitionCallbackReturn.SUCCESS
@@ -284,6 +287,8 @@ class DriverNode(LifecycleNode):
 
     def _claim(self, kind: str, handle: object) -> tuple[_Goal | None, str]:
         with self._goal_lock:
+            if not self._active:  # deactivated since the goal was checked
+                return None, self._inactive()
             if self._goal is not None:
                 running = "move" if self._goal.kind == "move" else "reference move"
                 return None, f"another {running} is running"
@@ -430,8 +435,8 @@ class DriverNode(LifecycleNode):
             sample = self._latest
             if goal.cancel.is_set() or handle.is_cancel_requested:
                 return self._canceled(handle, goal, result)
-            if goal.stop.is_set():
-                return self._abort(handle, goal, result, goal.stop_reason, 10)
+            if goal.stop.is_set():  # stop again: the move may have started after the stop
+                return self._abort(handle, goal, result, self._stop_after(goal.stop_reason), 10)
             if goal.fault is not None:
                 return self._abort(
                     handle, goal, result, self._stop_after(goal.fault), goal.fault.code
@@ -494,7 +499,7 @@ class DriverNode(LifecycleNode):
                 if goal.cancel.is_set() or handle.is_cancel_requested:
                     return self._canceled(handle, goal, result)
                 if goal.stop.is_set():
-                    return self._abort(handle, goal, result, goal.stop_reason)
+                    return self._abort(handle, goal, result, self._stop_after(goal.stop_reason))
                 if goal.fault is not None:
                     return self._abort(handle, goal, result, self._stop_after(goal.fault))
                 try:
