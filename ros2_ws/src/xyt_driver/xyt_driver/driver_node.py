@@ -189,19 +189,20 @@ class DriverNode(LifecycleNode):
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Stop the stages and close the ports."""
-        with self._goal_lock:
-            self._active = False
-        self._halt("driver_node shut down")
-        self._close()
+        self._stand_down("driver_node shut down")
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         """A transition failed: stop, close the ports, and go back to unconfigured."""
+        self._stand_down("driver_node lifecycle error")
+        return TransitionCallbackReturn.SUCCESS
+
+    def _stand_down(self, reason: str) -> None:
+        """Disable motion, stop the stages, end a running goal with `reason`, close."""
         with self._goal_lock:
             self._active = False
-        self._halt("driver_node lifecycle error")
+        self._halt(reason)
         self._close()
-        return TransitionCallbackReturn.SUCCESS
 
     def _halt(self, reason: str) -> None:
         """Stop the stages (if the ports are open) and end a running goal with `reason`."""
@@ -618,10 +619,8 @@ class DriverNode(LifecycleNode):
         self._diag_pub.publish(array)
 
     def shutdown(self) -> None:
-        """Stop a running goal's motion and close the ports (the process is ending)."""
-        if self._goal is not None and self._configured:
-            self.stage.stop_all()
-        self._close()
+        """Stop the stages, end a running goal and close the ports (the process is ending)."""
+        self._stand_down("driver_node exiting")
 
 
 def main(argv: list[str] | None = None) -> int:
