@@ -23,7 +23,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
-from xyt_calibration.rclpy_fixes import SafeActionClient
+from xyt_calibration.rclpy_fixes import SafeActionClient, SideNode
 from xyt_calibration.ros_domain import claim_domain_id
 
 from xyt_testing.wait import DEFAULT_TIMEOUT, WaitTimeout, wait_for
@@ -52,6 +52,14 @@ class RosHarness:
             context=self.context,
             parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)],
         )
+        # With sim time, /clock (200 Hz from sim_stage) is followed by a side node on an
+        # executor of its own: on this MultiThreadedExecutor it delayed action answers
+        # by up to 1.5 s (rclpy_fixes.SideNode explains why).
+        self._clock: SideNode | None = None
+        if use_sim_time:
+            self._clock = SideNode(self.node, "_clock")
+            self._clock.follow_clock()
+            self._clock.start()
         self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name="ros-harness", daemon=True)
@@ -143,6 +151,8 @@ class RosHarness:
     def close(self) -> None:
         """Stop spinning and shut the context down."""
         try:
+            if self._clock is not None:
+                self._clock.stop()
             self.executor.shutdown(timeout_sec=5.0)
         finally:
             self.node.destroy_node()
