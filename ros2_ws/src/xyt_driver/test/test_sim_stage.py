@@ -64,10 +64,12 @@ def move(h, x, y, theta, timeout=0.0):
 
 def test_simulated_clock_runs_time_scale_times_faster(sim):
     h, _ = sim
+    # 3 s of wall time: the receive latencies of the two clock messages (tens of ms, more
+    # on a loaded machine) stay small beside it
     first = h.wait_for_message(Clock, "/clock", timeout=30)
     wall0 = time.monotonic()
     last = wait_for(
-        lambda: None if time.monotonic() - wall0 < 1.0 else h.wait_for_message(Clock, "/clock")
+        lambda: None if time.monotonic() - wall0 < 3.0 else h.wait_for_message(Clock, "/clock")
     )
     sim_dt = (last.clock.sec + last.clock.nanosec * 1e-9) - (
         first.clock.sec + first.clock.nanosec * 1e-9
