@@ -112,14 +112,41 @@ class RosHarness:
 
     # -- services and actions ---------------------------------------------------
     def call(
-        self, srv_type: type, name: str, request: Any, timeout: float = DEFAULT_TIMEOUT
+        self,
+        srv_type: type,
+        name: str,
+        request: Any,
+        timeout: float = DEFAULT_TIMEOUT,
+        resend_after: float | None = 5.0,
     ) -> Any:
-        """Call a service (waiting for it to appear) and return the response."""
+        """Call a service (waiting for it to appear) and return the response.
+
+        A fresh client's first response can be lost: the server sends it once it has
+        waited 100 ms (rmw_fastrtps) for the client's response reader, which a loaded
+        machine may not have discovered by then. So a request unanswered after
+        `resend_after` s is sent again; pass None for a request that must not run twice.
+        """
         client = self.node.create_client(srv_type, name)
         try:
             if not client.wait_for_service(timeout_sec=timeout):
                 raise WaitTimeout(f"service {name} not available within {timeout:.0f} s")
-            return wait_future(client.call_async(request), timeout, f"response of {name}")
+            deadline = time.monotonic() + timeout
+            answered = threading.Event()
+            futures = []
+            while True:
+                future = client.call_async(request)
+                future.add_done_callback(lambda _f: answered.set())
+                futures.append(future)
+                left = deadline - time.monotonic()
+                if answered.wait(
+                    max(0.0, left if resend_after is None else min(resend_after, left))
+                ):
+                    return next(f for f in futures if f.done()).result()
+                if time.monotonic() >= deadline:
+                    sent = f" (sent {len(futures)} times)" if len(futures) > 1 else ""
+                    raise WaitTimeout(
+                        f"timed out after {timeout:.0f} s waiting for response of {name}{sent}"
+                    )
         finally:
             self.node.destroy_client(client)
 
