@@ -62,6 +62,8 @@ class RosHarness:
             self._clock.start()
         self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
         self.executor.add_node(self.node)
+        self._clients_lock = threading.Lock()
+        self._action_clients: dict[tuple[type, str], SafeActionClient] = {}
         self._thread = threading.Thread(target=self._spin, name="ros-harness", daemon=True)
         self._thread.start()
 
@@ -153,8 +155,17 @@ class RosHarness:
     def action_client(
         self, action_type: type, name: str, timeout: float = DEFAULT_TIMEOUT
     ) -> SafeActionClient:
-        """An action client whose server is known to be up."""
-        client = SafeActionClient(self.node, action_type, name)
+        """An action client whose server is known to be up.
+
+        One client per action and name for the harness's life: a fresh client per goal
+        would grow the node's wait set with every goal, and each fresh client's first
+        goal response is exposed to the discovery race that `call` describes.
+        """
+        with self._clients_lock:
+            client = self._action_clients.get((action_type, name))
+            if client is None:
+                client = SafeActionClient(self.node, action_type, name)
+                self._action_clients[(action_type, name)] = client
         if not client.wait_for_server(timeout_sec=timeout):
             raise WaitTimeout(f"action server {name} not available within {timeout:.0f} s")
         return client
