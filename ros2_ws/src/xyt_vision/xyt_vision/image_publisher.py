@@ -2,16 +2,19 @@
 
 ``image_publisher PATH [--rate HZ] [--loop] [--frame-id ID]`` (or the ROS parameters
 ``path``, ``rate``, ``loop``, ``frame_id``; ``wait_for_subscriber`` holds the first
-frame until a subscriber has matched). Frames are published at ``rate`` per
-second of the node's clock (simulated time under ``use_sim_time``), stamped with that
-clock, as mono8, mono16 or bgr8 as read. Without ``loop`` the node exits (code 0)
-after the last frame; an unusable source ends it with code 2 and the reason.
+frame until a subscriber has matched, and each next one until the reliable subscribers
+have acknowledged the last, for at most ``ACK_WAIT`` s, so that they get every frame).
+Frames are published at ``rate`` per second of the node's clock (simulated time under
+``use_sim_time``), stamped with that clock, as mono8, mono16 or bgr8 as read. Without
+``loop`` the node exits (code 0) after the last frame; an unusable source ends it with
+code 2 and the reason.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
@@ -29,6 +32,7 @@ NODE_NAME = "image_publisher"
 IMAGE_TOPIC = "/camera/image_raw"
 IMAGE_QOS = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
 """Images go out reliably: compatible with best-effort (sensor-data) and reliable readers."""
+ACK_WAIT = 5.0  # [s, wall] longest hold of a frame for the acknowledgement of the last
 
 
 class ImagePublisher(Node):
@@ -52,7 +56,10 @@ class ImagePublisher(Node):
         self.declare_parameter(
             "wait_for_subscriber",
             False,
-            ParameterDescriptor(description="hold the first frame until someone subscribes"),
+            ParameterDescriptor(
+                description="hold the first frame until someone subscribes, and each next "
+                "until the last is acknowledged (at most 5 s): every frame reaches them"
+            ),
         )
         path = str(self.get_parameter("path").value)
         if not path:
@@ -63,6 +70,8 @@ class ImagePublisher(Node):
         self._frames = iter(self.source)
         self.published = 0
         self._hold = bool(self.get_parameter("wait_for_subscriber").value)
+        self._paced = self._hold  # each frame waits for the acknowledgement of the last
+        self._unacked_since: float | None = None
         self.finished = False
         self.error: str | None = None
         self.pub = self.create_publisher(Image, IMAGE_TOPIC, IMAGE_QOS)
@@ -75,6 +84,8 @@ class ImagePublisher(Node):
         if self._hold and self.pub.get_subscription_count() == 0:
             return
         self._hold = False
+        if self._paced and self.published and not self._last_acked():
+            return
         try:
             frame = next(self._frames)
         except StopIteration:
@@ -91,6 +102,22 @@ class ImagePublisher(Node):
         msg.header.frame_id = self.frame_id
         self.pub.publish(msg)
         self.published += 1
+
+    def _last_acked(self) -> bool:
+        """The reliable subscribers have the last frame (or ACK_WAIT s went by)."""
+        if self.pub.wait_for_all_acked(Duration(seconds=0)):
+            self._unacked_since = None
+            return True
+        now = time.monotonic()
+        if self._unacked_since is None:
+            self._unacked_since = now
+        if now - self._unacked_since < ACK_WAIT:
+            return False
+        self.get_logger().warning(
+            f"frame {self.published} not acknowledged within {ACK_WAIT:g} s: going on"
+        )
+        self._unacked_since = None
+        return True
 
 
 def main(argv: list[str] | None = None) -> int:
