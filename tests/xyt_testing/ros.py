@@ -63,7 +63,7 @@ class RosHarness:
         self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
         self.executor.add_node(self.node)
         self._clients_lock = threading.Lock()
-        self._action_clients: dict[tuple[type, str], SafeActionClient] = {}
+        self._clients: dict[tuple[str, type, str], Any] = {}
         self._thread = threading.Thread(target=self._spin, name="ros-harness", daemon=True)
         self._thread.start()
 
@@ -123,49 +123,53 @@ class RosHarness:
     ) -> Any:
         """Call a service (waiting for it to appear) and return the response.
 
-        A fresh client's first response can be lost: the server sends it once it has
-        waited 100 ms (rmw_fastrtps) for the client's response reader, which a loaded
-        machine may not have discovered by then. So a request unanswered after
-        `resend_after` s is sent again; pass None for a request that must not run twice.
+        A client's first response can be lost: the server sends it once it has waited
+        100 ms (rmw_fastrtps) for the client's response reader, which a loaded machine
+        may not have discovered by then. So clients are kept (see `_client`), and a
+        request unanswered after `resend_after` s is sent again; pass None for a request
+        that must not run twice.
         """
-        client = self.node.create_client(srv_type, name)
-        try:
-            if not client.wait_for_service(timeout_sec=timeout):
-                raise WaitTimeout(f"service {name} not available within {timeout:.0f} s")
-            deadline = time.monotonic() + timeout
-            answered = threading.Event()
-            futures = []
-            while True:
-                future = client.call_async(request)
-                future.add_done_callback(lambda _f: answered.set())
-                futures.append(future)
-                left = deadline - time.monotonic()
-                if answered.wait(
-                    max(0.0, left if resend_after is None else min(resend_after, left))
-                ):
-                    return next(f for f in futures if f.done()).result()
-                if time.monotonic() >= deadline:
-                    sent = f" (sent {len(futures)} times)" if len(futures) > 1 else ""
-                    raise WaitTimeout(
-                        f"timed out after {timeout:.0f} s waiting for response of {name}{sent}"
-                    )
-        finally:
-            self.node.destroy_client(client)
+        client = self._client("service", srv_type, name)
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise WaitTimeout(f"service {name} not available within {timeout:.0f} s")
+        deadline = time.monotonic() + timeout
+        answered = threading.Event()
+        futures = []
+        while True:
+            future = client.call_async(request)
+            future.add_done_callback(lambda _f: answered.set())
+            futures.append(future)
+            left = deadline - time.monotonic()
+            if answered.wait(max(0.0, left if resend_after is None else min(resend_after, left))):
+                return next(f for f in futures if f.done()).result()
+            if time.monotonic() >= deadline:
+                sent = f" (sent {len(futures)} times)" if len(futures) > 1 else ""
+                raise WaitTimeout(
+                    f"timed out after {timeout:.0f} s waiting for response of {name}{sent}"
+                )
+
+    def _client(self, kind: str, interface: type, name: str) -> Any:
+        """The harness's one service or action client for `interface` on `name`.
+
+        Kept for the harness's life: a fresh client per request would grow the node's
+        wait set with every call, and expose each first response to the discovery race
+        that `call` describes.
+        """
+        with self._clients_lock:
+            client = self._clients.get((kind, interface, name))
+            if client is None:
+                if kind == "service":
+                    client = self.node.create_client(interface, name)
+                else:
+                    client = SafeActionClient(self.node, interface, name)
+                self._clients[(kind, interface, name)] = client
+            return client
 
     def action_client(
         self, action_type: type, name: str, timeout: float = DEFAULT_TIMEOUT
     ) -> SafeActionClient:
-        """An action client whose server is known to be up.
-
-        One client per action and name for the harness's life: a fresh client per goal
-        would grow the node's wait set with every goal, and each fresh client's first
-        goal response is exposed to the discovery race that `call` describes.
-        """
-        with self._clients_lock:
-            client = self._action_clients.get((action_type, name))
-            if client is None:
-                client = SafeActionClient(self.node, action_type, name)
-                self._action_clients[(action_type, name)] = client
+        """An action client whose server is known to be up (one per action, see `_client`)."""
+        client = self._client("action", action_type, name)
         if not client.wait_for_server(timeout_sec=timeout):
             raise WaitTimeout(f"action server {name} not available within {timeout:.0f} s")
         return client

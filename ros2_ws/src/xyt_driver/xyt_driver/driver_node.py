@@ -94,8 +94,8 @@ class DriverNode(LifecycleNode):
         self.config = DriverConfig.from_parameters(
             {name: self.get_parameter(name).value for name in PARAMETERS}
         )
-        self.stage = Stage(self.config, log=self._log)  # its ports open on configure
-        self._stage_used = False  # a cleaned-up stage is replaced on the next configure
+        # unopened until configure (which builds a fresh one): joints and ports to report
+        self.stage = Stage(self.config, log=self._log)
         self._configured = False  # ports open: inactive or active
         self._active = False  # motion enabled
         # opening and closing the ports exclude the polling and the reconnecting (which
@@ -158,9 +158,7 @@ class DriverNode(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Open the ports (a port that is down is retried every reconnect_period)."""
         with self._poll_lock, self._connect_lock:
-            if self._stage_used:
-                self.stage = Stage(self.config, log=self._log)
-            self._stage_used = True
+            self.stage = Stage(self.config, log=self._log)
             self.stage.connect_due()
             self._configured = True
         ports = ", ".join(f"{p.url} ({'up' if p.connected else 'down'})" for p in self.stage.ports)
@@ -350,7 +348,7 @@ class DriverNode(LifecycleNode):
         return ", ".join(f"{j.name} disconnected ({j.port.reason})" for j in down)
 
     def _move_refusal(self, targets: tuple[float, ...], timeout: float) -> tuple[str, int]:
-        if self._inactive():
+        if not self._active:
             return self._inactive(), 0
         if not all(math.isfinite(v) for v in (*targets, timeout)):
             return f"non-finite goal {targets}, timeout {timeout}", 0
@@ -474,7 +472,7 @@ class DriverNode(LifecycleNode):
         which = [request.x, request.y, request.theta]
         result = Reference.Result()
         result.referenced = [j.referenced for j in self.stage.joints]
-        if self._inactive():
+        if not self._active:
             return self._refuse(handle, result, self._inactive())
         if not any(which):
             return self._refuse(handle, result, "no axis selected")
