@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Measurement.msg"
   "msg/Calibration.msg"
   "msg/Iso9283Point.msg"
+  "msg/DriftEstimate.msg"
   "srv/Identify.srv"
   "srv/GetCalibration.srv"
   "srv/LoadCalibration.srv"
@@ -26,6 +27,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "action/Validate.action"
   "action/MoveToolTip.action"
   "action/IdentifyDataset.action"
+  "action/Reanchor.action"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

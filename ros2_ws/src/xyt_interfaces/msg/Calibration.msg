@@ -22,3 +22,13 @@ float64 residual_rms_px    # [px] RMS residual in the image (classical; NaN for 
 uint32 measurement_count   # number of measurements used
 string identifiability     # "ok" or a warning naming the parameters the data cannot separate
 string dataset_path        # dataset (CSV or bag) the parameters were identified from
+
+# Extensions (appended: a client reading the fields above is unaffected).
+string model_version       # "" = the plain model; else the extended model's version
+string[] term_names        # extended terms' coefficients (extended_model), ...
+float64[] term_values      # ... their values (SI units or px) ...
+float64[] term_std_dev     # ... and standard deviations
+string[] drift_components  # drift state (d_x, d_y [m], du0, dv0 [px]) ...
+float64[] drift_offset     # ... its current estimate, applied by FK, IK and MoveToolTip ...
+float64[] drift_covariance # ... row-major covariance
+uint32 drift_observations  # re-anchors the drift model holds

@@ -12,3 +12,4 @@ float64 ap                 # [m|px] positioning accuracy: |barycentre - target|
 float64 rp                 # [m|px] repeatability: mean distance to barycentre + 3 * its std dev
 float64 ap_m               # [m] ap in metres
 float64 rp_m               # [m] rp in metres
+float64 predicted_sigma_m  # [m] predicted sigma of the tool tip at the point (radial), NaN if unknown
