@@ -18,6 +18,7 @@ import numpy as np
 from xyt_core.errors import MESSAGE_LIMIT, bounded
 from xyt_core.kinematics import UnreachableError, image_to_robot
 from xyt_core.procedures import Cancelled, ProcedureError, UnidirectionalRig, measure_found
+from xyt_core.resume import ResumeError, read_resume_dataset
 from xyt_core.session import (
     CalibrationSession,
     ProgressEvent,
@@ -223,9 +224,10 @@ class CalibrationActions:
             goal.poses, goal.theta_step, goal.theta_start,
             (goal.target_u, goal.target_v) if goal.use_target else None,
             goal.tolerance, int(goal.seed), goal.apply,
+            resume=self._resume_dataset(goal.resume_dataset),
         )  # fmt: skip
         out = self._run("self", run_self, request, goal_handle, result, bag, progress)
-        result.poses_collected = out.collected
+        result.poses_collected, result.poses_resumed = out.collected, out.resumed
         return self._calibrated(goal_handle, result, out)
 
     def _execute_classical(self, goal_handle: Any, result: Any, bag: Any) -> Any:
@@ -240,11 +242,21 @@ class CalibrationActions:
             goal_handle.publish_feedback(feedback)
 
         request = ClassicalRequest(
-            goal.squares, goal.measurements, goal.side, int(goal.seed), goal.apply
-        )
+            goal.squares, goal.measurements, goal.side, int(goal.seed), goal.apply,
+            resume=self._resume_dataset(goal.resume_dataset),
+        )  # fmt: skip
         out = self._run("classical", run_classical, request, goal_handle, result, bag, progress)
-        result.measurements_collected = out.collected
+        result.measurements_collected, result.measurements_resumed = out.collected, out.resumed
         return self._calibrated(goal_handle, result, out)
+
+    def _resume_dataset(self, requested: str) -> Any:
+        """The goal's resume_dataset read inside the data roots (None: a fresh run)."""
+        if not requested:
+            return None
+        try:
+            return read_resume_dataset(self.roots, requested)
+        except ResumeError as exc:
+            raise Refused(f"cannot resume: {exc}") from exc
 
     def _calibrated(self, goal_handle: Any, result: Any, out: Any) -> Any:
         result.calibration = self.outputs.calibration_msg(out.calibration)

@@ -3,6 +3,7 @@
     self_calib [self] [--poses N] [--step-deg D] ...   SelfCalibrate (the default)
     self_calib scale [--width UM] [--height UM]        CalibrateScale (eq. 7)
     self_calib classical [--measurements N]            ClassicalCalibrate
+    self_calib self|classical ... --resume DATASET     resume an interrupted run from its dataset
     self_calib validate [--model self|classical]       Validate (ISO 9283)
     self_calib move robot|image A B [--theta DEG]      MoveToolTip
     self_calib --bag PATH [--method M] [--seed S]      offline re-identification of a session bag
@@ -36,6 +37,11 @@ ACTIONS = {
     "move": ("MoveToolTip", "move_tool_tip"),
 }
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_CANCELLED = 0, 1, 2, 130
+RESUME_HELP = (
+    "resume the interrupted run whose dataset this is (a path in the node's data roots; "
+    "relative: in its sessions folder): its samples are kept, only the rest is collected; "
+    "give the interrupted run's other options again"
+)
 
 
 class GoalFailed(RuntimeError):
@@ -179,6 +185,9 @@ def describe_result(kind: str, result: Any) -> list[str]:
     if kind in ("self", "classical"):
         lines.append(f"{'Self' if kind == 'self' else 'Classical'} calibration:")
         lines += describe_calibration(result.calibration)
+        resumed = getattr(result, "poses_resumed", getattr(result, "measurements_resumed", 0))
+        if resumed:
+            lines.append(f"  {resumed} {'poses' if kind == 'self' else 'measurements'} resumed")
     elif kind == "scale":
         lines.append(
             f"Scale factor: lambda = {result.scale * 1e6:.5f} ± {result.scale_std * 1e6:.5f} µm/px "
@@ -224,6 +233,7 @@ def build_goal(client: CalibrationClient, args: argparse.Namespace) -> Any:
             tolerance=args.tolerance,
             seed=args.seed,
             apply=not args.no_apply,
+            resume_dataset=args.resume or "",
         )
         if args.target is not None:
             fields.update(use_target=True, target_u=args.target[0], target_v=args.target[1])
@@ -244,6 +254,7 @@ def build_goal(client: CalibrationClient, args: argparse.Namespace) -> Any:
             side=args.side * 1e-6,
             seed=args.seed,
             apply=not args.no_apply,
+            resume_dataset=args.resume or "",
         )
     if kind == "validate":
         return client.goal(
@@ -302,6 +313,7 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--target", type=float, nargs=2, metavar=("U", "V"), help="fixed point [px]")
     s.add_argument("--seed", type=int, default=0, help="differential evolution seed (0)")
     s.add_argument("--no-apply", action="store_true", help="do not make the result active")
+    s.add_argument("--resume", metavar="DATASET", help=RESUME_HELP)
 
     c = sub.add_parser("scale", parents=[common], help="scale factor lambda (eq. 7)")
     c.add_argument("--width", type=float, default=0.0, help="rectangle along X [um] (node's)")
@@ -315,6 +327,7 @@ def parser() -> argparse.ArgumentParser:
     k.add_argument("--side", type=float, default=0.0, help="largest square side [um] (300)")
     k.add_argument("--seed", type=int, default=0, help="differential evolution seed (0)")
     k.add_argument("--no-apply", action="store_true", help="do not make the result active")
+    k.add_argument("--resume", metavar="DATASET", help=RESUME_HELP)
 
     v = sub.add_parser("validate", parents=[common], help="ISO 9283 validation (IV-B)")
     v.add_argument("--model", choices=("self", "classical", ""), default="", help="model")
@@ -452,13 +465,19 @@ def run_goal(client: CalibrationClient, kind: str, goal: Any, timeout: float | N
         return EXIT_OK
     if status == GoalStatus.STATUS_CANCELED:
         print(f"cancelled: {result.message}", file=sys.stderr)
-        if getattr(result, "dataset_path", ""):
-            print(f"Dataset (partial): {result.dataset_path}")
+        _partial(kind, result)
         return EXIT_CANCELLED
     print(f"{ACTIONS[kind][0]} failed: {result.message}", file=sys.stderr)
+    _partial(kind, result)
+    return EXIT_FAILED
+
+
+def _partial(kind: str, result: Any) -> None:
+    """Where a failed or cancelled run's samples are, and how to resume it."""
     if getattr(result, "dataset_path", ""):
         print(f"Dataset (partial): {result.dataset_path}")
-    return EXIT_FAILED
+        if kind in ("self", "classical"):
+            print(f"  resume it: self_calib {kind} <same options> --resume {result.dataset_path}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -113,3 +113,149 @@ def test_a_dataset_for_another_target_or_sequence_is_refused(tmp_path):
     # a self-calibration dataset holds no classical measurement: all of it remains
     fresh = plan_classical_resume(data, [(0, 0), (0, 1)])
     assert fresh.collected == 0 and fresh.remaining == (0, 1) and fresh.start is None
+
+
+# -- a run resumed on a session (session_runs), and what is refused --------------------------
+
+
+@pytest.fixture
+def bench(tmp_path):
+    from xyt_core.calibration_store import Calibration, CalibrationStore
+    from xyt_core.session import CalibrationSession, CalibrationState, IdentificationRunner
+
+    state = CalibrationState(CalibrationStore(tmp_path / "store"), lambda c, p: None)
+    state.activate(Calibration(method="none", scale=CAMERA.scale))
+    state.scale_jacobian = JAC  # as after a scale run: every run corrects its servo residuals
+    (tmp_path / "sessions").mkdir()
+    (tmp_path / "reports").mkdir()
+    runner = IdentificationRunner()
+
+    def session(sequence, rig):
+        return CalibrationSession(
+            sequence, rig, state, runner,
+            sessions_dir=tmp_path / "sessions", reports_dir=tmp_path / "reports",
+        )  # fmt: skip
+
+    yield session
+    runner.shutdown()
+
+
+def _interrupted(session, sequence, run, request, after):
+    """A run whose driver fails at move `after`: its partial dataset."""
+    rig = FakeRig(seed=21)
+    rig.abort_move = after
+    s = session(sequence, rig)
+    with pytest.raises(MoveFailed):
+        s.run(run, request)
+    return read_dataset(s.partial.dataset_path)
+
+
+def test_a_resumed_self_run_copies_the_kept_poses_and_collects_only_the_rest(bench):
+    from dataclasses import replace
+
+    from xyt_core.session_runs import SelfRequest, run_self
+
+    request = SelfRequest(poses=24, theta_step=np.radians(15.0), seed=1)
+    thetas = self_calibration_poses(24, np.radians(15.0))
+    partial = _interrupted(bench, "self", run_self, request, after=60)
+    assert 0 < len(partial) < 24
+    rig = FakeRig(seed=22)
+    out = bench("self", rig).run(run_self, replace(request, resume=partial))
+    assert out.resumed == len(partial) and out.collected == 24
+    data = read_dataset(out.dataset_path)
+    # the kept rows first, as they were; then each remaining planned Θ exactly once
+    assert np.array_equal(data.x[: len(partial)], partial.x)
+    assert np.array_equal(data.u[: len(partial)], partial.u)
+    assert np.allclose(np.sort(data.theta), thetas, atol=1e-9)
+    assert list(data.pose) == list(partial.pose) + [
+        i for i in range(24) if i not in set(partial.pose)
+    ]
+    assert data.metadata["resumed_samples"] == str(len(partial))
+    # the uninterrupted run: the same rig (seed) as the interrupted one, so the kept
+    # poses are the same samples; only the resumed poses' noise differs
+    whole = bench("self", FakeRig(seed=21)).run(run_self, request).calibration
+    cal = out.calibration
+    for name in ("gamma", "length", "tau"):
+        # the resumed poses' noise is their own: equal to the uninterrupted run within
+        # 3 combined sigma (printed: the difference in sigma), and to the truth within 3 sigma
+        sigma = np.hypot(cal.sigma(name), whole.sigma(name))
+        diff = getattr(cal, name) - getattr(whole, name)
+        print(f"{name}: resumed - uninterrupted = {diff / whole.sigma(name):+.2f} sigma")
+        assert abs(diff) < 3 * sigma, name
+        assert abs(getattr(cal, name) - getattr(TRUE, name)) < 3 * cal.sigma(name), name
+
+
+def test_a_resumed_classical_run_measures_only_the_rest(bench):
+    from dataclasses import replace
+
+    from xyt_core.session_runs import ClassicalRequest, run_classical
+
+    request = ClassicalRequest(measurements=120, seed=2)
+    partial = _interrupted(bench, "classical", run_classical, request, after=50)
+    assert 0 < len(partial) < 120
+    out = bench("classical", FakeRig(seed=23)).run(run_classical, replace(request, resume=partial))
+    assert out.resumed == len(partial) and out.collected == 120
+    data = read_dataset(out.dataset_path)
+    places = list(zip(data.pose, data.cycle, strict=True))
+    assert len(set(places)) == 120  # every planned place exactly once
+    assert abs(out.calibration.u0 - CAMERA.u0) < 3 * out.calibration.sigma("u0")
+
+
+def test_what_cannot_be_resumed_is_refused_before_anything_moves(bench):
+    from dataclasses import replace
+
+    from xyt_core.session import Refused
+    from xyt_core.session_runs import ClassicalRequest, SelfRequest, run_classical, run_self
+
+    self_req = SelfRequest(poses=12, theta_step=np.radians(30.0))
+    classical_req = ClassicalRequest(measurements=60)
+    self_data = _interrupted(bench, "self", run_self, self_req, after=20)
+    classical_data = _interrupted(bench, "classical", run_classical, classical_req, after=20)
+    cases = [
+        (run_self, replace(self_req, resume=classical_data), "holds no self samples"),
+        (run_self, replace(self_req, target=(CENTRE[0] + 4, CENTRE[1]), resume=self_data),
+         "not on this circle"),
+        (run_self, replace(self_req, poses=6, theta_step=np.radians(60.0), resume=self_data),
+         "are not in the planned sequence"),
+        (run_classical, replace(classical_req, resume=self_data), "holds no classical"),
+        (run_classical, replace(classical_req, measurements=90, resume=classical_data),
+         "not at the planned trajectory's pose"),
+    ]  # fmt: skip
+    for run, request, reason in cases:
+        rig = FakeRig(seed=5)
+        s = bench(run.__name__, rig)
+        with pytest.raises(Refused, match=reason):
+            s.run(run, request)
+        assert rig.moves == 0 and s.dataset_path == "", reason
+    done = bench("self", FakeRig(seed=6)).run(run_self, self_req)
+    with pytest.raises(Refused, match="nothing to resume: the dataset already holds all 12"):
+        bench("self", FakeRig()).run(run_self, replace(self_req, resume=read_dataset(
+            done.dataset_path)))  # fmt: skip
+
+
+def test_the_resume_dataset_is_read_inside_the_data_roots_only(tmp_path):
+    import os
+
+    from xyt_core.data_roots import DataRoots
+    from xyt_core.resume import read_resume_dataset
+
+    sessions = tmp_path / "sessions"
+    sessions.mkdir()
+    roots = DataRoots({"store": tmp_path / "store", "sessions": sessions}, create=True)
+    writer, rec = _writer_recorder(sessions / "ok.csv")
+    collect_self_calibration(FakeRig(seed=3), self_calibration_poses(6)[:2], CENTRE, START, rec,
+                             jacobian=JAC)  # fmt: skip
+    writer.close()
+    assert len(read_resume_dataset(roots, "ok.csv")) == 2  # relative: in the sessions root
+    (tmp_path / "outside.csv").write_text((sessions / "ok.csv").read_text())
+    (sessions / "bad.csv").write_text("index,x_m\n0,zz\n1,2\n")
+    os.mkfifo(sessions / "fifo.csv")
+    for requested, reason in (
+        (str(tmp_path / "outside.csv"), "outside the data roots"),
+        ("../outside.csv", "outside the data roots"),
+        ("missing.csv", "not found|no such file"),
+        ("fifo.csv", "not a regular file|FIFO"),
+        ("bad.csv", "bad.csv"),
+    ):
+        with pytest.raises(ResumeError, match=reason):
+            read_resume_dataset(roots, requested)

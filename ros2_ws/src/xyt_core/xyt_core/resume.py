@@ -9,6 +9,11 @@ matched by their Θ (the sequence's one free variable, eq. 2), classical
 measurements by their place in the trajectory (pose = square, cycle = place
 along it). A dataset taken for another servo target is refused: its poses
 would not be on the same circle.
+
+`resume_self` / `resume_classical` are what a run uses: the plan, refused
+(`ResumeError`) unless the dataset holds samples of the method, every one of them
+at a planned pose (same Θ; classical: same place and joints), and something is
+left to collect. `read_resume_dataset` reads the dataset through the data roots.
 """
 
 from __future__ import annotations
@@ -19,14 +24,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from xyt_core.dataset import Dataset
-from xyt_core.errors import bounded
+from xyt_core.data_roots import DataPathError, DataRoots
+from xyt_core.dataset import Dataset, DatasetError, read_dataset
+from xyt_core.errors import bounded, bounded_path
+from xyt_core.sequences import JointPose
 from xyt_core.servo import TARGET_U_KEY, TARGET_V_KEY
 
 #: Θ values closer than this are the same planned pose [rad] (MCS resolution is 1.7e-8)
 THETA_MATCH_RAD = 1e-6
 #: servo targets closer than this are the same target [px]
 TARGET_MATCH_PX = 1e-6
+#: a kept classical measurement's joint readings are at its planned pose within [m, rad]
+JOINT_MATCH_M = 2e-6
+JOINT_MATCH_RAD = 1e-4
 
 
 class ResumeError(ValueError):
@@ -92,3 +102,77 @@ def plan_classical_resume(data: Dataset, places: Sequence[tuple[int, int]]) -> R
         raise ResumeError("none of the dataset's classical measurements is in the planned sequence")
     start = (float(done.x[-1]), float(done.y[-1])) if len(done) else None
     return ResumePlan(done, remaining, start)
+
+
+# -- what a run uses ---------------------------------------------------------------------------
+
+
+def read_resume_dataset(roots: DataRoots, requested: str) -> Dataset:
+    """The dataset at `requested` (relative: in the sessions root), read inside the roots.
+
+    ResumeError (its message says why) for a path outside the roots, a missing or
+    non-regular file, or a malformed dataset.
+    """
+    try:
+        path = roots.resolve(requested, root="sessions" if "sessions" in roots.roots else None)
+        return read_dataset(path)
+    except (DataPathError, DatasetError) as exc:
+        raise ResumeError(bounded(f"resume dataset: {exc}")) from exc
+
+
+def _of_method(data: Dataset, method: str) -> None:
+    if not len(_rows(data, method)):
+        names = ", ".join(bounded(n, 20) for n in data.sequences[:8]) or "none"
+        raise ResumeError(
+            bounded(
+                f"{bounded_path(data.path) if data.path else 'the dataset'} holds no "
+                f"{method} samples to resume (its sequences: {names})"
+            )
+        )
+
+
+def _something_left(plan: ResumePlan, total: int, what: str) -> ResumePlan:
+    if not plan.remaining:
+        raise ResumeError(
+            f"nothing to resume: the dataset already holds all {total} planned {what} "
+            "(identify it with the identify_dataset action)"
+        )
+    return plan
+
+
+def resume_self(data: Dataset, thetas: Sequence[float], target: tuple[float, float]) -> ResumePlan:
+    """`plan_self_resume`, refused unless every kept pose is a planned Θ and some remain."""
+    _of_method(data, "self")
+    plan = plan_self_resume(data, thetas, target)
+    planned = np.asarray(thetas, dtype=float)
+    stray = [t for t in plan.done.theta if not np.any(np.abs(planned - t) < THETA_MATCH_RAD)]
+    if stray:
+        raise ResumeError(
+            f"{len(stray)} of the dataset's {plan.collected} poses (first at Θ "
+            f"{math.degrees(stray[0]):.4f}°) are not in the planned sequence: resume with "
+            "the interrupted goal's poses, theta_step and theta_start"
+        )
+    return _something_left(plan, planned.size, "poses")
+
+
+def resume_classical(data: Dataset, poses: Sequence[JointPose]) -> ResumePlan:
+    """`plan_classical_resume`, refused unless each kept measurement is at its planned joints."""
+    _of_method(data, "classical")
+    plan = plan_classical_resume(data, [(p.pose, p.cycle) for p in poses])
+    where = {(p.pose, p.cycle): p for p in poses}
+    done = plan.done
+    for x, y, theta, square, along in zip(
+        done.x, done.y, done.theta, done.pose, done.cycle, strict=True
+    ):
+        p = where.get((int(square), int(along)))
+        if (
+            p is None
+            or max(abs(x - p.x), abs(y - p.y)) > JOINT_MATCH_M
+            or abs(theta - p.theta) > JOINT_MATCH_RAD
+        ):
+            raise ResumeError(
+                f"the dataset's measurement {int(along)} of square {int(square)} is not at "
+                "the planned trajectory's pose: resume with the interrupted goal's squares, "
+                "measurements and side"
+            )
+    return _something_left(plan, len(poses), "measurements")

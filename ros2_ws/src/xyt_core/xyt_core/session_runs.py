@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from xyt_core.calibration_store import Calibration
+from xyt_core.dataset import Dataset
 from xyt_core.identification import identify_classical, identify_self_calibration
 from xyt_core.iso9283 import iso9283_summary
 from xyt_core.kinematics import (
@@ -25,7 +26,11 @@ from xyt_core.kinematics import (
     joints_for_image_point,
 )
 from xyt_core.procedures import (
+    CentroidSample,
+    Joints,
     ProcedureError,
+    Recorder,
+    SelfCollection,
     Unreachable,
     collect_classical,
     collect_scale,
@@ -37,7 +42,9 @@ from xyt_core.procedures import (
     zeta_from_jacobian,
 )
 from xyt_core.report import RunReport, ValidationSummary, format_parameter
+from xyt_core.resume import ResumeError, ResumePlan, resume_classical, resume_self
 from xyt_core.sequences import (
+    JointPose,
     RobotFrameProbe,
     ScalePath,
     ValidationPlan,
@@ -50,6 +57,7 @@ from xyt_core.servo import (
     TARGET_U_KEY,
     TARGET_V_KEY,
     ServoConfig,
+    jacobian_from_text,
     jacobian_to_text,
     servoed_joints,
 )
@@ -179,6 +187,7 @@ class SelfRequest:
     tolerance: float = 0.0  # [px] 0 = settings.servo_tolerance
     seed: int = 0
     apply: bool = False
+    resume: Dataset | None = None  # an interrupted run's dataset: its poses are kept
 
 
 @dataclass
@@ -190,6 +199,7 @@ class CalibrationOutcome:
     message: str
     saved_path: str = ""  # where it was stored when made active
     failed: list[tuple[int, float, str]] = field(default_factory=list)
+    resumed: int = 0  # of `collected`, the samples copied from the resumed dataset
 
 
 def _self_plan(session: CalibrationSession, req: SelfRequest) -> tuple[Any, Any, float]:
@@ -232,13 +242,16 @@ def run_self(session: CalibrationSession, req: SelfRequest) -> CalibrationOutcom
     """Servo the tool tip to a fixed image point at each Theta_n; identify (gamma, L, tau)."""
     s = session.settings
     thetas, target, tolerance = _self_plan(session, req)
+    plan = _refused_unless(resume_self, req.resume, thetas, target)
     config = ServoConfig(
         tolerance_px=tolerance, gain=s.servo_gain, max_step_m=s.servo_max_step,
         max_iterations=s.servo_max_iterations,
         probe_step_m=min(s.servo_probe_step, s.servo_max_step),
     )  # fmt: skip
-    start = _servo_start(session, target, float(thetas[0]))
+    todo = thetas if plan is None else [thetas[i] for i in plan.remaining]
+    start = _resumed_start(session, plan, target, float(todo[0]))
     jacobian = session.state.servo_jacobian()
+    jacobian = _resumed_jacobian(jacobian, plan)
     metadata: dict[str, Any] = {
         "seed": req.seed, TARGET_U_KEY: target[0], TARGET_V_KEY: target[1],
         "tolerance_px": tolerance,
@@ -246,9 +259,11 @@ def run_self(session: CalibrationSession, req: SelfRequest) -> CalibrationOutcom
     }  # fmt: skip
     if jacobian is not None:  # the servo residuals get corrected with it (eq. 8)
         metadata[JACOBIAN_KEY] = jacobian_to_text(jacobian)
+    metadata.update(_resume_metadata(plan))
     known, _ = session.state.snapshot()
     session.events.self_started(known.gamma if known is not None and known.has_kinematics else 0.0)
     recorder = session.open_dataset(metadata)
+    _copy_kept(recorder, plan)
 
     def progress(done: int, total: int, stage: str, **kw: Any) -> None:
         session.progress(ProgressEvent(
@@ -257,11 +272,13 @@ def run_self(session: CalibrationSession, req: SelfRequest) -> CalibrationOutcom
             servo_error=float(kw.get("servo_error", math.nan)),
         ))  # fmt: skip
 
+    progress = _after_kept(progress, plan)
     got = collect_self_calibration(
-        session.unidirectional(), thetas, target, start, recorder, servo=config,
+        session.unidirectional(), todo, target, start, recorder, servo=config,
         jacobian=jacobian, max_failed_fraction=s.max_failed_fraction, reseat=s.servo_reseat,
         progress=progress,
     )  # fmt: skip
+    got = _kept_first(got, plan)
     session.collected = len(got)
     session.close_dataset()
     with session.state.lock:
@@ -300,8 +317,10 @@ def run_self(session: CalibrationSession, req: SelfRequest) -> CalibrationOutcom
             "Poses that did not converge (not used)",
             "\n".join(f"- pose {n} (Θ {math.degrees(t):.1f}°): {r}" for n, t, r in got.failed),
         )
+    _note_resumed(report, plan, "poses")
     report.write_summary()
-    return _finish(session, cal, req.apply, len(got), report, "poses", got.failed)
+    out = _finish(session, cal, req.apply, len(got), report, "poses", got.failed)
+    return _resumed_outcome(out, plan, "poses")
 
 
 def _finish(
@@ -337,6 +356,7 @@ class ClassicalRequest:
     side: float = 0.0  # [m] 0 = the paper's
     seed: int = 0
     apply: bool = False
+    resume: Dataset | None = None  # an interrupted run's dataset: its measurements are kept
 
 
 def run_classical(session: CalibrationSession, req: ClassicalRequest) -> CalibrationOutcome:
@@ -353,14 +373,21 @@ def run_classical(session: CalibrationSession, req: ClassicalRequest) -> Calibra
         raise Refused("lambda is unknown: run CalibrateScale (apply) or load a calibration")
     centre = (session.settings.classical_centre_x, session.settings.classical_centre_y)
     poses = classical_poses(count, squares, side, centre)
-    recorder = session.open_dataset({"seed": req.seed, "squares": squares, "side_m": side})
+    plan = _refused_unless(resume_classical, req.resume, poses)
+    todo = _classical_todo(poses, plan)
+    recorder = session.open_dataset(
+        {"seed": req.seed, "squares": squares, "side_m": side, **_resume_metadata(plan)}
+    )
+    _copy_kept(recorder, plan)
 
     def progress(done: int, total: int, stage: str, **_kw: Any) -> None:
         session.progress(ProgressEvent("collect", 0.9 * done / total, measurements=recorder.count))
 
+    progress = _after_kept(progress, plan)
     got = collect_classical(
-        session.unidirectional(), poses, recorder, limits=session.limits(), progress=progress
+        session.unidirectional(), todo, recorder, limits=session.limits(), progress=progress
     )
+    got = _kept_first(got, plan)
     session.collected = len(got)
     session.close_dataset()
     arrays = [np.array(a) for a in (got.x, got.y, got.theta, got.u, got.v)]
@@ -372,8 +399,121 @@ def run_classical(session: CalibrationSession, req: ClassicalRequest) -> Calibra
     report = session.report("classical")
     report.add_dataset(session.dataset_path)
     report.add_calibration(cal, *arrays)
+    _note_resumed(report, plan, "measurements")
     report.write_summary()
-    return _finish(session, cal, req.apply, len(got), report, "measurements")
+    out = _finish(session, cal, req.apply, len(got), report, "measurements")
+    return _resumed_outcome(out, plan, "measurements")
+
+
+# -- resuming an interrupted run (xyt_core.resume) -------------------------------------------
+#
+# The kept samples are copied first into the new run's dataset (complete on its own, and
+# resumable again), only the plan's remaining poses are collected, and the identification
+# uses kept + new. The collection functions themselves do not know about resuming.
+
+
+def _refused_unless(planner: Any, data: Dataset | None, *args: Any) -> ResumePlan | None:
+    """`planner(data, *args)`, its ResumeError a refusal (before anything moves); None: fresh."""
+    if data is None:
+        return None
+    try:
+        return planner(data, *args)
+    except ResumeError as exc:
+        raise Refused(f"cannot resume: {exc}") from exc
+
+
+def _resumed_start(
+    session: CalibrationSession, plan: ResumePlan | None, target: Any, theta: float
+) -> tuple[float, float]:
+    """Servo start: the known model's joints, else where the interrupted run stopped."""
+    cal, _ = session.state.snapshot()
+    known = cal is not None and cal.has_kinematics and cal.has_image
+    if plan is not None and plan.start is not None and not known:
+        return plan.start
+    return _servo_start(session, target, theta)
+
+
+def _resumed_jacobian(known: np.ndarray | None, plan: ResumePlan | None) -> np.ndarray | None:
+    """The servo Jacobian: the known one, else the one the interrupted run recorded.
+
+    So the kept poses' residuals are corrected as the interrupted run would have (eq. 8).
+    """
+    if known is not None or plan is None:
+        return known
+    text = plan.done.metadata.get(JACOBIAN_KEY, "").strip()
+    try:
+        return jacobian_from_text(text) if text else None
+    except ValueError as exc:
+        raise Refused(f"cannot resume: the dataset's {JACOBIAN_KEY} is malformed: {exc}") from exc
+
+
+def _resume_metadata(plan: ResumePlan | None) -> dict[str, Any]:
+    if plan is None:
+        return {}
+    return {"resumed_from": str(plan.done.path or ""), "resumed_samples": plan.collected}
+
+
+def _copy_kept(recorder: Recorder, plan: ResumePlan | None) -> None:
+    """Record the kept samples as they were; later self poses keep their planned number."""
+    if plan is None:
+        return
+    d = plan.done
+    for k in range(plan.collected):
+        centroid = CentroidSample(bool(np.isfinite(d.u[k])), float(d.u[k]), float(d.v[k]),
+                                  float(d.stamp[k]))  # fmt: skip
+        joints = Joints(float(d.x[k]), float(d.y[k]), float(d.theta[k]))
+        recorder.record(int(d.pose[k]), int(d.cycle[k]), joints, centroid,
+                        servo_error=float(d.servo_error[k]))  # fmt: skip
+    if recorder.sequence == "self":  # collect_self_calibration numbers the poses it gets
+        sink, planned = recorder.sink, plan.remaining
+        recorder.sink = lambda sample: sink({**sample, "pose": planned[sample["pose"]]})
+
+
+def _after_kept(progress: Any, plan: ResumePlan | None) -> Any:
+    """A collection's progress callback counted over the whole plan (kept ones done)."""
+    if plan is None:
+        return progress
+    kept = plan.collected
+
+    def shifted(done: int, total: int, stage: str, **kw: Any) -> None:
+        progress(done=done + kept, total=total + kept, stage=stage, **kw)
+
+    return shifted
+
+
+def _kept_first(got: Any, plan: ResumePlan | None) -> Any:
+    """The collection with the kept samples before the new ones (identified together)."""
+    if plan is None:
+        return got
+    d = plan.done
+    for name in ("x", "y", "theta", "u", "v"):
+        getattr(got, name)[:0] = getattr(d, name).tolist()
+    if isinstance(got, SelfCollection):
+        got.servo_error[:0] = d.servo_error.tolist()
+    return got
+
+
+def _classical_todo(poses: list[JointPose], plan: ResumePlan | None) -> list[JointPose]:
+    return poses if plan is None else [poses[i] for i in plan.remaining]
+
+
+def _note_resumed(report: RunReport, plan: ResumePlan | None, what: str) -> None:
+    if plan is not None:
+        report.add_note(
+            "resumed",
+            "Resumed run",
+            f"{plan.collected} {what} kept from {plan.done.path} (copied first into this "
+            f"run's dataset); {len(plan.remaining)} collected now.",
+        )
+
+
+def _resumed_outcome(
+    out: CalibrationOutcome, plan: ResumePlan | None, what: str
+) -> CalibrationOutcome:
+    if plan is not None:
+        out.resumed = plan.collected
+        out.message += f"; {plan.collected} {what} resumed from {plan.done.path}"
+    return out
 
 
 # -- ISO 9283 validation (IV-B) -----------------------------------------------------------------

@@ -1,0 +1,159 @@
+"""Resuming an interrupted self-calibration through calibration_node (issue 14).
+
+One simulated graph: a 12-pose self-calibration is cancelled after 6 poses (on
+feedback), then resumed from its dataset with `resume_dataset`: the kept poses
+are copied, not collected again, every planned Θ is in the new dataset once,
+and γ, L, τ match the simulator's truth within 3 σ. Then what cannot be resumed
+is refused before anything moves.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
+
+import rclpy  # noqa: E402
+from action_msgs.msg import GoalStatus  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from xyt_calibration.demo import read_truth  # noqa: E402
+from xyt_calibration.self_calib import CalibrationClient  # noqa: E402
+from xyt_calibration.sim_graph import SimGraph  # noqa: E402
+from xyt_common.rclpy_fixes import Spinner  # noqa: E402
+from xyt_core.dataset import DatasetWriter, read_dataset  # noqa: E402
+from xyt_core.sequences import self_calibration_poses  # noqa: E402
+from xyt_testing.ros import RosHarness, wait_for, wait_future  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+POSES, STEP = 12, math.radians(30.0)
+GOAL = dict(poses=POSES, theta_step=STEP, seed=2, apply=False)
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    work = tmp_path_factory.mktemp("resume_node")
+    params = {
+        "calibration_node": {
+            "store_dir": str(work / "calibration"),
+            "data_dir": str(work / "sessions"),
+            "report_dir": str(work / "reports"),
+            "record_sessions": False,
+            "vision_timeout": 4.0,
+            "move_timeout": 30.0,
+        }
+    }
+    own = not rclpy.ok()
+    if own:
+        rclpy.init()
+    graph = SimGraph(time_scale=4.0, params=params, log_dir=work / "logs")
+    ros = spinner = None
+    try:
+        graph.start()
+        graph.wait_ready(timeout=120.0)
+        ros = RosHarness("resume_node_test", use_sim_time=True)
+        client_node = Node("resume_node_test_client", context=ros.context)
+        spinner = Spinner(client_node)
+        yield {
+            "client": CalibrationClient(client_node),
+            "truth": read_truth(ros.node),
+            "work": work,
+            "graph": graph,
+        }
+    finally:
+        if spinner is not None:
+            spinner.stop()
+            client_node.destroy_node()
+        if ros is not None:
+            ros.close()
+        graph.stop()
+        if own and rclpy.ok():
+            rclpy.shutdown()
+
+
+def _run(sim, kind, **fields):
+    feedback: list = []
+    client = sim["client"]
+    status, result = client.run(kind, client.goal(kind, **fields), feedback.append, 600.0)
+    return status, result, feedback
+
+
+def _interrupted(sim, after: int):
+    """A self-calibration cancelled once `after` poses are done: its result."""
+    client = sim["client"]
+    seen: list = []
+    handle = wait_future(
+        client.clients["self"].send_goal_async(
+            client.goal("self", **GOAL), feedback_callback=lambda m: seen.append(m.feedback)
+        ),
+        30,
+        "goal response",
+    )
+    assert handle.accepted
+    wait_for(
+        lambda: any(f.stage == "servo" and f.pose >= after for f in list(seen)),
+        300,
+        f"{after} self-calibration poses",
+    )
+    wait_future(handle.cancel_goal_async(), 30, "cancel response")
+    response = wait_future(handle.get_result_async(), 60, "result after cancel")
+    assert response.status == GoalStatus.STATUS_CANCELED, response.result.message
+    return response.result
+
+
+def test_a_cancelled_self_calibration_resumes_from_its_dataset(sim):
+    partial = _interrupted(sim, after=6)
+    kept = read_dataset(partial.dataset_path)
+    assert partial.poses_collected == len(kept) and 6 <= len(kept) < POSES
+    sim["partial"] = partial.dataset_path
+    status, result, feedback = _run(sim, "self", **GOAL, resume_dataset=partial.dataset_path)
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    assert result.poses_resumed == len(kept) and result.poses_collected == POSES
+    data = read_dataset(result.dataset_path)
+    # the kept poses copied first, as they were; then each remaining planned Θ once
+    assert len(data) == POSES
+    assert np.array_equal(data.x[: len(kept)], kept.x)
+    assert np.array_equal(data.theta[: len(kept)], kept.theta)
+    planned = self_calibration_poses(POSES, STEP)
+    assert np.allclose(np.sort(data.theta), planned, atol=1e-6)
+    assert sorted(data.pose) == list(range(POSES))
+    # nothing collected again: the servo's feedback starts after the kept poses
+    servo = [f.pose for f in feedback if f.stage == "servo"]
+    assert servo and min(servo) >= len(kept) and max(servo) == POSES
+    truth = sim["truth"]
+    msg = result.calibration
+    for i, name in enumerate(msg.parameter_names):
+        error = getattr(msg, name) - truth[name]
+        assert abs(error) < 3 * msg.std_dev[i], (name, error / msg.std_dev[i])
+
+
+@pytest.mark.parametrize("case", ["outside", "other_target", "classical"])
+def test_what_cannot_be_resumed_is_refused_before_any_motion(sim, tmp_path, case):
+    sessions = sim["work"] / "sessions"
+    fields = dict(GOAL)
+    if case == "outside":
+        path = tmp_path / "elsewhere.csv"
+        path.write_text("x_m,y_m,theta_rad\n0.0003,0.0002,0.0\n")
+        reason = "outside the data roots"
+    elif case == "other_target":
+        path = sim.get("partial")
+        if path is None:
+            pytest.skip("needs the interrupted run of the test before")
+        fields.update(use_target=True, target_u=400.0, target_v=300.0)
+        reason = "not on this circle"
+    else:
+        path = sessions / "classical-only.csv"
+        with DatasetWriter(path, sequence="classical", overwrite=True) as w:
+            w.append(pose=0, x=300e-6, y=210e-6, theta=0.0, u=512.0, v=384.0)
+        reason = "holds no self samples"
+    before = set(sessions.iterdir())
+    status, result, feedback = _run(sim, "self", **fields, resume_dataset=str(path))
+    assert status == GoalStatus.STATUS_ABORTED
+    assert result.message.startswith("refused: cannot resume") and reason in result.message, (
+        result.message
+    )
+    assert not [f for f in feedback if f.stage == "servo"]
+    assert set(sessions.iterdir()) == before  # no dataset opened: nothing was collected
