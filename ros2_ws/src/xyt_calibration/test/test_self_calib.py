@@ -41,6 +41,14 @@ def test_default_subcommand_is_self_and_goals_are_si():
     assert parse(["validate", "--model", "self"]).command == "validate"
 
 
+def test_resume_reaches_the_self_and_classical_goals():
+    _, fields = build_goal(_FakeClient(), parse(["--poses", "12", "--resume", "a/run-self.csv"]))
+    assert fields["resume_dataset"] == "a/run-self.csv" and fields["poses"] == 12
+    _, fields = build_goal(_FakeClient(), parse(["classical", "--resume", "b.csv"]))
+    assert fields["resume_dataset"] == "b.csv"
+    assert build_goal(_FakeClient(), parse(["self"]))[1]["resume_dataset"] == ""
+
+
 def test_error_budget_and_seed_reach_both_simulated_nodes(tmp_path, monkeypatch):
     from xyt_calibration.demo import DemoConfig
     from xyt_calibration.sim_graph import SimGraph
