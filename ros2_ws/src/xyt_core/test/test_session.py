@@ -6,6 +6,7 @@ import threading
 import numpy as np
 import pytest
 from test_procedures import CAMERA, TRUE, FakeRig
+from xyt_core.bench_time import BenchTiming
 from xyt_core.calibration_store import Calibration, CalibrationStore, read_calibration
 from xyt_core.dataset import read_dataset
 from xyt_core.procedures import Cancelled, MoveFailed
@@ -18,6 +19,7 @@ from xyt_core.session import (
     SessionEvents,
 )
 from xyt_core.session_runs import (
+    DESIGN_OPTIMAL,
     ClassicalRequest,
     ScaleRequest,
     SelfRequest,
@@ -26,6 +28,7 @@ from xyt_core.session_runs import (
     run_scale,
     run_self,
     run_validate,
+    target_sigma_pairs,
 )
 
 RUNNER = IdentificationRunner()
@@ -220,3 +223,111 @@ def test_notes_read_only_finite_values():
     assert good.fixed_point_m == (1e-4, 2e-4)
     assert good.extra() == {"fixed_point_m": [1e-4, 2e-4]}
     assert np.isfinite(TRUE.length)
+
+
+# -- issue 13: designed runs, the one-step servo, bench time ----------------------------------
+
+
+class ClockedRig(FakeRig):
+    """FakeRig on a bench clock (BenchTiming's seconds per move and frame), with
+    `bench_span_s()` from the first move to the last frame, as RosRig keeps it."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.timing = BenchTiming()
+        self.t = 0.0
+        self.first_move = self.last_frame = None
+
+    def move(self, x, y, theta):
+        before = self.reading()
+        joints = super().move(x, y, theta)
+        self.first_move = self.t if self.first_move is None else self.first_move
+        self.t += self.timing.move_s(before, (x, y, theta))
+        return joints
+
+    def measure(self):
+        self.t += self.timing.frame_period_s
+        self.last_frame = self.t
+        return super().measure()
+
+    def bench_span_s(self):
+        return self.last_frame - self.first_move
+
+
+def with_prior(state):
+    """An active calibration a little off the truth, with the image relation: the prior."""
+    state.activate(Calibration(
+        method="classical", gamma=TRUE.gamma + 1e-3, length=TRUE.length + 0.5e-6,
+        tau=TRUE.tau + 5e-3, scale=CAMERA.scale, zeta=CAMERA.zeta + 1e-3, u0=CAMERA.u0 + 2.0,
+        v0=CAMERA.v0 - 1.0,
+    ))  # fmt: skip
+
+
+def test_designed_self_run_uses_the_one_step_servo_and_recovers_the_truth(bench):
+    state, session, _ = bench
+    with_prior(state)
+    rig, events = ClockedRig(seed=3), []
+
+    def progress(e):
+        events.append((e, rig.moves))
+
+    out = session("self", rig, progress=progress).run(
+        run_self, SelfRequest(poses=24, design=DESIGN_OPTIMAL, seed=2)
+    )
+    first, moves_then = events[0]
+    assert first.stage == "design" and moves_then == 0
+    assert dict(first.predicted) == out.bench.predicted_sigma
+    assert set(out.bench.predicted_sigma) == {"gamma", "length", "tau"}
+    cal = out.calibration
+    for name in ("gamma", "length", "tau"):
+        assert abs(getattr(cal, name) - getattr(TRUE, name)) < 3 * cal.sigma(name), name
+    assert out.collected == 24 and out.bench.frames == rig.frames
+    assert out.bench.frames_per_pose <= 2.0
+    assert 0 < out.bench.bench_s < 2 * out.bench.predicted_bench_s
+    assert read_dataset(out.dataset_path).metadata["servo"] == "one-step"
+
+
+def test_unreachable_target_sigma_is_refused_before_any_motion(bench):
+    state, session, _ = bench
+    with_prior(state)
+    rig = ClockedRig()
+    s = session("self", rig)
+    request = SelfRequest(design=DESIGN_OPTIMAL, target_sigma=(("length", 1e-12),))
+    with pytest.raises(Refused, match="best achievable") as refused:
+        s.run(run_self, request)
+    assert "length" in str(refused.value)
+    assert rig.moves == 0 and s.dataset_path == "" and s.partial is None
+
+
+def test_design_requests_that_cannot_run_are_refused(bench):
+    state, session, _ = bench
+    with pytest.raises(Refused, match="needs an active calibration"):
+        session("self", FakeRig()).run(run_self, SelfRequest(design=DESIGN_OPTIMAL))
+    with_prior(state)
+    with pytest.raises(Refused, match="design must be"):
+        session("self", FakeRig()).run(run_self, SelfRequest(design="fastest"))
+    with pytest.raises(Refused, match="need design 'optimal'"):
+        session("classical", FakeRig()).run(run_classical, ClassicalRequest(max_bench_s=10.0))
+    with pytest.raises(Refused, match="unknown parameters"):
+        session("self", FakeRig()).run(
+            run_self, SelfRequest(design=DESIGN_OPTIMAL, target_sigma=(("zeta", 1e-4),))
+        )
+    with pytest.raises(Refused, match="2 target_sigma_names but 1"):
+        target_sigma_pairs(["gamma", "tau"], [1e-4])
+
+
+def test_designed_classical_run_within_a_bench_time_budget(bench):
+    state, session, _ = bench
+    with_prior(state)
+    rig = ClockedRig(seed=4)
+    out = session("classical", rig).run(
+        run_classical, ClassicalRequest(design=DESIGN_OPTIMAL, max_bench_s=15.0, seed=1)
+    )
+    record = out.bench
+    assert 0 < record.predicted_bench_s <= 15.0 and out.collected == rig.frames == record.frames
+    assert record.frames_per_pose == 1.0 and 0 < record.bench_s < 2 * record.predicted_bench_s
+    cal = out.calibration
+    for name in ("gamma", "length", "tau"):
+        assert abs(getattr(cal, name) - getattr(TRUE, name)) < 3 * cal.sigma(name), name
+    for name in ("zeta", "u0", "v0"):
+        assert abs(getattr(cal, name) - getattr(CAMERA, name)) < 3 * cal.sigma(name), name

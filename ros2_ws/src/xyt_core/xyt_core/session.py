@@ -333,7 +333,7 @@ class SessionSettings:
 
 @dataclass
 class ProgressEvent:
-    """Progress of a run: `stage` ("collect", "servo", "identify", "validate") and more."""
+    """Progress of a run: `stage` ("design", "collect", "servo", "identify", "validate")..."""
 
     stage: str
     fraction: float  # [0..1] of the whole run
@@ -344,6 +344,7 @@ class ProgressEvent:
     point: int = 0
     cycle: int = 0
     cost: float = math.nan  # current identification cost
+    predicted: tuple[tuple[str, float], ...] = ()  # (stage "design") parameter, sigma [SI, px]
 
 
 class Recording(Protocol):

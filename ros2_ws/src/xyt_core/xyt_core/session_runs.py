@@ -5,6 +5,14 @@ cannot run (`session.Refused`, before anything moves), collects with
 `xyt_core.procedures`, identifies, writes the report, activates when asked and
 returns a typed outcome. Scale factor (eq. 7), self-calibration (II-B),
 classical calibration (II-C), ISO 9283 validation (IV-B).
+
+Self and classical runs take ``design``: "" or "paper" (the paper's protocol, as
+given), or "optimal" (issue 13: poses chosen by ``xyt_core.design`` from the active
+calibration as prior, for a target σ, a count or a bench-time budget, refused before
+any motion when unreachable, the predicted σ reported as a "design" progress event).
+With an active calibration that has kinematics and the image relation, the
+self-calibration servo is the one-step servo (``servo.PosePredictor``). Both report
+bench time (the rig's clock, first move to last frame) and frames (`BenchRecord`).
 """
 
 from __future__ import annotations
@@ -15,7 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from xyt_core.bench_time import BenchTiming
 from xyt_core.calibration_store import Calibration
+from xyt_core.design import Design, DesignError, design_classical, design_self_calibration
 from xyt_core.identification import identify_classical, identify_self_calibration
 from xyt_core.iso9283 import iso9283_summary
 from xyt_core.kinematics import (
@@ -49,6 +59,7 @@ from xyt_core.servo import (
     JACOBIAN_KEY,
     TARGET_U_KEY,
     TARGET_V_KEY,
+    PosePredictor,
     ServoConfig,
     jacobian_to_text,
     servoed_joints,
@@ -71,7 +82,10 @@ from xyt_core.synthetic import (
 )
 
 __all__ = [
+    "BenchRecord",
     "CalibrationOutcome",
+    "DESIGN_OPTIMAL",
+    "DESIGN_PAPER",
     "ClassicalRequest",
     "ScaleOutcome",
     "ScaleRequest",
@@ -83,7 +97,11 @@ __all__ = [
     "run_self",
     "run_validate",
     "summary_line",
+    "target_sigma_pairs",
 ]
+
+#: the ``design`` values of a self or classical request ("" is the paper's too)
+DESIGN_PAPER, DESIGN_OPTIMAL = "paper", "optimal"
 
 
 def summary_line(cal: Calibration) -> str:
@@ -179,6 +197,20 @@ class SelfRequest:
     tolerance: float = 0.0  # [px] 0 = settings.servo_tolerance
     seed: int = 0
     apply: bool = False
+    design: str = ""  # "" / "paper": poses, theta_step as given; "optimal": designed
+    target_sigma: tuple[tuple[str, float], ...] = ()  # design target (gamma, length, tau)
+    max_bench_s: float = 0.0  # [s] design budget, 0 = none
+
+
+@dataclass
+class BenchRecord:
+    """What a collection cost and what its design predicted (issue 13)."""
+
+    predicted_sigma: dict[str, float] = field(default_factory=dict)  # [rad|m|px] ({} = no design)
+    predicted_bench_s: float = math.nan  # [s] the design's BenchTiming
+    bench_s: float = math.nan  # [s] the rig's clock, first move to last frame (NaN: no clock)
+    frames: int = 0  # settled frames taken
+    frames_per_pose: float = math.nan  # frames / poses (or measurements) kept
 
 
 @dataclass
@@ -190,6 +222,80 @@ class CalibrationOutcome:
     message: str
     saved_path: str = ""  # where it was stored when made active
     failed: list[tuple[int, float, str]] = field(default_factory=list)
+    bench: BenchRecord = field(default_factory=BenchRecord)
+
+
+def target_sigma_pairs(names: Any, values: Any) -> tuple[tuple[str, float], ...]:
+    """A goal's target_sigma_names / _values as (name, σ) pairs (Refused if they differ)."""
+    if len(names) != len(values):
+        raise Refused(f"{len(names)} target_sigma_names but {len(values)} target_sigma_values")
+    return tuple((str(n), float(v)) for n, v in zip(names, values, strict=True))
+
+
+def _wants_design(req: Any) -> bool:
+    """True for design "optimal"; Refused for an unknown design or targets without one."""
+    if req.design not in ("", DESIGN_PAPER, DESIGN_OPTIMAL):
+        raise Refused(f"design must be '', 'paper' or 'optimal', got {req.design[:40]!r}")
+    if req.design != DESIGN_OPTIMAL and (req.target_sigma or req.max_bench_s):
+        raise Refused("target sigma and max_bench_s need design 'optimal'")
+    if not (math.isfinite(req.max_bench_s) and req.max_bench_s >= 0):
+        raise Refused(f"max_bench_s must be >= 0 s, got {req.max_bench_s}")
+    return req.design == DESIGN_OPTIMAL
+
+
+def _designed(session: CalibrationSession, method: str, req: Any, count: int, default: int,
+              **kw: Any) -> Design | None:  # fmt: skip
+    """The optimal design of `method` for the request, or None (paper preset).
+
+    Prior: the active calibration (kinematics and image relation, eqs. 1 and 8);
+    target: the request's σ, else its count (`count`, 0 = `default` unless only a
+    bench-time budget is given); one frame per measurement. Refused, before any
+    motion, when there is no prior or no reachable design meets the target (the
+    message gives the best achievable σ). The predicted σ goes out as a "design"
+    progress event.
+    """
+    if not _wants_design(req):
+        return None
+    cal, _ = session.state.snapshot()
+    if cal is None or not (cal.has_kinematics and cal.has_image):
+        raise Refused(
+            "design 'optimal' needs an active calibration with kinematics (gamma, L, tau) and "
+            "the image relation (lambda, zeta, u0, v0) as its prior: run or load one first"
+        )
+    target = dict(req.target_sigma) or None
+    if target is not None and not all(math.isfinite(v) and v > 0 for v in target.values()):
+        raise Refused(f"target sigma must be finite and > 0, got {target}")
+    n_points = None if target is not None or (count == 0 and req.max_bench_s) else count or default
+    design_fn = design_self_calibration if method == "self" else design_classical
+    try:
+        design = design_fn(
+            kinematics_of(cal), camera_of(cal), target_sigma=target, n_points=n_points,
+            limits=session.limits(), frames_options=(1,), max_bench_s=req.max_bench_s or None,
+            timing=BenchTiming(approach_margin_m=session.settings.approach_margin), **kw,
+        )  # fmt: skip
+    except DesignError as exc:
+        raise Refused(str(exc) if exc.best_sigma else f"no {method} design: {exc}") from exc
+    except (ValueError, TypeError) as exc:
+        raise Refused(f"{method} design: {exc}") from exc
+    session.progress(ProgressEvent("design", 0.0, predicted=tuple(design.sigma.items())))
+    return design
+
+
+def _bench_record(
+    session: CalibrationSession, design: Design | None, kept: int, frames: int
+) -> BenchRecord:
+    """Bench seconds and frames of the collection: the rig's (`bench_span_s()`,
+    `frames_used`: RosRig) when it keeps them, else `frames` and no clock."""
+    span = getattr(session.rig, "bench_span_s", None)
+    used = getattr(session.rig, "frames_used", None)
+    frames = int(used) if isinstance(used, int) and used > 0 else frames
+    return BenchRecord(
+        predicted_sigma=design.sigma if design is not None else {},
+        predicted_bench_s=float(design.bench_s) if design is not None else math.nan,
+        bench_s=float(span()) if callable(span) else math.nan,
+        frames=frames,
+        frames_per_pose=frames / kept if kept else math.nan,
+    )
 
 
 def _self_plan(session: CalibrationSession, req: SelfRequest) -> tuple[Any, Any, float]:
@@ -228,10 +334,23 @@ def _servo_start(session: CalibrationSession, target: Any, theta: float) -> tupl
     return session.settings.workspace_x, session.settings.workspace_y
 
 
+def _predictor(session: CalibrationSession, target: Any) -> PosePredictor | None:
+    """The one-step servo's predictor from the active calibration (kinematics and image
+    relation: eqs. 1, 8), else None (the iterative servo)."""
+    cal, _ = session.state.snapshot()
+    if cal is None or not (cal.has_kinematics and cal.has_image):
+        return None
+    return PosePredictor(kinematics_of(cal), camera_of(cal), float(target[0]), float(target[1]))
+
+
 def run_self(session: CalibrationSession, req: SelfRequest) -> CalibrationOutcome:
     """Servo the tool tip to a fixed image point at each Theta_n; identify (gamma, L, tau)."""
     s = session.settings
     thetas, target, tolerance = _self_plan(session, req)
+    design = _designed(session, "self", req, req.poses, SELF_CALIBRATION_POSES, target_px=target)
+    if design is not None:
+        thetas = design.theta
+    predictor = _predictor(session, target)
     config = ServoConfig(
         tolerance_px=tolerance, gain=s.servo_gain, max_step_m=s.servo_max_step,
         max_iterations=s.servo_max_iterations,
@@ -239,11 +358,16 @@ def run_self(session: CalibrationSession, req: SelfRequest) -> CalibrationOutcom
     )  # fmt: skip
     start = _servo_start(session, target, float(thetas[0]))
     jacobian = session.state.servo_jacobian()
+    if jacobian is None and predictor is not None:
+        jacobian = predictor.jacobian
     metadata: dict[str, Any] = {
         "seed": req.seed, TARGET_U_KEY: target[0], TARGET_V_KEY: target[1],
         "tolerance_px": tolerance,
         "jacobian": "known" if jacobian is not None else "estimated on line",
+        "servo": "one-step" if predictor is not None else "iterative",
     }  # fmt: skip
+    if design is not None:
+        metadata["design"] = f"optimal ({design.notes[0]}, {len(design)} poses)"
     if jacobian is not None:  # the servo residuals get corrected with it (eq. 8)
         metadata[JACOBIAN_KEY] = jacobian_to_text(jacobian)
     known, _ = session.state.snapshot()
@@ -260,8 +384,9 @@ def run_self(session: CalibrationSession, req: SelfRequest) -> CalibrationOutcom
     got = collect_self_calibration(
         session.unidirectional(), thetas, target, start, recorder, servo=config,
         jacobian=jacobian, max_failed_fraction=s.max_failed_fraction, reseat=s.servo_reseat,
-        progress=progress,
+        progress=progress, predictor=predictor,
     )  # fmt: skip
+    bench = _bench_record(session, design, len(got), int(sum(got.frames)))
     session.collected = len(got)
     session.close_dataset()
     with session.state.lock:
@@ -301,7 +426,9 @@ def run_self(session: CalibrationSession, req: SelfRequest) -> CalibrationOutcom
             "\n".join(f"- pose {n} (Θ {math.degrees(t):.1f}°): {r}" for n, t, r in got.failed),
         )
     report.write_summary()
-    return _finish(session, cal, req.apply, len(got), report, "poses", got.failed)
+    out = _finish(session, cal, req.apply, len(got), report, "poses", got.failed)
+    out.bench = bench
+    return out
 
 
 def _finish(
@@ -337,6 +464,9 @@ class ClassicalRequest:
     side: float = 0.0  # [m] 0 = the paper's
     seed: int = 0
     apply: bool = False
+    design: str = ""  # "" / "paper": squares, measurements as given; "optimal": designed
+    target_sigma: tuple[tuple[str, float], ...] = ()  # design target (gamma ... v0)
+    max_bench_s: float = 0.0  # [s] design budget, 0 = none
 
 
 def run_classical(session: CalibrationSession, req: ClassicalRequest) -> CalibrationOutcome:
@@ -352,8 +482,12 @@ def run_classical(session: CalibrationSession, req: ClassicalRequest) -> Calibra
     if not math.isfinite(scale):
         raise Refused("lambda is unknown: run CalibrateScale (apply) or load a calibration")
     centre = (session.settings.classical_centre_x, session.settings.classical_centre_y)
-    poses = classical_poses(count, squares, side, centre)
-    recorder = session.open_dataset({"seed": req.seed, "squares": squares, "side_m": side})
+    design = _designed(session, "classical", req, req.measurements, CLASSICAL_MEASUREMENTS)
+    poses = classical_poses(count, squares, side, centre) if design is None else design.poses()
+    metadata: dict[str, Any] = {"seed": req.seed, "squares": squares, "side_m": side}
+    if design is not None:
+        metadata["design"] = f"optimal ({design.notes[0]}, {len(design)} measurements)"
+    recorder = session.open_dataset(metadata)
 
     def progress(done: int, total: int, stage: str, **_kw: Any) -> None:
         session.progress(ProgressEvent("collect", 0.9 * done / total, measurements=recorder.count))
@@ -361,6 +495,7 @@ def run_classical(session: CalibrationSession, req: ClassicalRequest) -> Calibra
     got = collect_classical(
         session.unidirectional(), poses, recorder, limits=session.limits(), progress=progress
     )
+    bench = _bench_record(session, design, len(got), len(got))
     session.collected = len(got)
     session.close_dataset()
     arrays = [np.array(a) for a in (got.x, got.y, got.theta, got.u, got.v)]
@@ -373,7 +508,9 @@ def run_classical(session: CalibrationSession, req: ClassicalRequest) -> Calibra
     report.add_dataset(session.dataset_path)
     report.add_calibration(cal, *arrays)
     report.write_summary()
-    return _finish(session, cal, req.apply, len(got), report, "measurements")
+    out = _finish(session, cal, req.apply, len(got), report, "measurements")
+    out.bench = bench
+    return out
 
 
 # -- ISO 9283 validation (IV-B) -----------------------------------------------------------------
