@@ -15,7 +15,13 @@ import pytest
 
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
-from xyt_calibration.self_calib import ProgressBar, build_goal, parse  # noqa: E402
+from xyt_calibration.self_calib import (  # noqa: E402
+    GoalFailed,
+    ProgressBar,
+    build_goal,
+    describe_result,
+    parse,
+)
 from xyt_core.dataset import read_dataset  # noqa: E402
 
 
@@ -39,6 +45,29 @@ def test_default_subcommand_is_self_and_goals_are_si():
     kind, fields = build_goal(_FakeClient(), parse(["move", "image", "500", "350"]))
     assert (fields["a"], fields["b"]) == (500.0, 350.0)
     assert parse(["validate", "--model", "self"]).command == "validate"
+
+
+def test_design_options_become_goal_fields_and_the_result_shows_bench_time():
+    args = parse(["--design", "optimal", "--target-sigma", "length=20e-9",
+                  "--target-sigma", "gamma=1e-4", "--max-bench-s", "30"])  # fmt: skip
+    kind, fields = build_goal(_FakeClient(), args)
+    assert kind == "self" and fields["design"] == "optimal" and fields["poses"] == 0
+    assert fields["target_sigma_names"] == ["length", "gamma"]
+    assert fields["target_sigma_values"] == [20e-9, 1e-4] and fields["max_bench_s"] == 30.0
+    kind, fields = build_goal(_FakeClient(), parse(["classical", "--design", "optimal"]))
+    assert kind == "classical" and fields["design"] == "optimal" and fields["measurements"] == 0
+    assert build_goal(_FakeClient(), parse([]))[1]["design"] == ""
+    with pytest.raises(GoalFailed, match="NAME=VALUE"):
+        build_goal(_FakeClient(), parse(["--target-sigma", "length"]))
+    from xyt_interfaces.action import SelfCalibrate
+
+    result = SelfCalibrate.Result(
+        predicted_names=["gamma", "length", "tau"], predicted_sigma=[1e-4, 16e-9, 2e-4],
+        predicted_bench_s=24.0, bench_s=25.5, frames=73, frames_per_pose=73 / 72,
+    )  # fmt: skip
+    text = "\n".join(describe_result("self", result))
+    assert "length 16 nm" in text and "predicted 24.0 bench s" in text
+    assert "bench time 25.5 s, 73 frames, 1.01 frames per pose" in text
 
 
 def test_error_budget_and_seed_reach_both_simulated_nodes(tmp_path, monkeypatch):

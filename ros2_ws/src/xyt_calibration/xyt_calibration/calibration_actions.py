@@ -35,6 +35,7 @@ from xyt_core.session_runs import (
     run_scale,
     run_self,
     run_validate,
+    target_sigma_pairs,
 )
 from xyt_core.synthetic import SELF_CALIBRATION_POSES
 from xyt_interfaces.action import (
@@ -214,6 +215,8 @@ class CalibrationActions:
             feedback.progress, feedback.stage = e.fraction, e.stage
             if e.stage == "identify":
                 feedback.cost = e.cost
+            elif e.stage == "design":
+                _design_feedback(feedback, e)
             else:
                 feedback.pose, feedback.servo_iterations = e.pose, e.servo_iterations
                 feedback.servo_error = e.servo_error
@@ -222,10 +225,11 @@ class CalibrationActions:
         request = SelfRequest(
             goal.poses, goal.theta_step, goal.theta_start,
             (goal.target_u, goal.target_v) if goal.use_target else None,
-            goal.tolerance, int(goal.seed), goal.apply,
+            goal.tolerance, int(goal.seed), goal.apply, **_design_fields(goal),
         )  # fmt: skip
         out = self._run("self", run_self, request, goal_handle, result, bag, progress)
         result.poses_collected = out.collected
+        _bench_result(result, out.bench)
         return self._calibrated(goal_handle, result, out)
 
     def _execute_classical(self, goal_handle: Any, result: Any, bag: Any) -> Any:
@@ -237,13 +241,17 @@ class CalibrationActions:
             feedback.measurements = e.measurements
             if e.stage == "identify":
                 feedback.cost = e.cost
+            elif e.stage == "design":
+                _design_feedback(feedback, e)
             goal_handle.publish_feedback(feedback)
 
         request = ClassicalRequest(
-            goal.squares, goal.measurements, goal.side, int(goal.seed), goal.apply
-        )
+            goal.squares, goal.measurements, goal.side, int(goal.seed), goal.apply,
+            **_design_fields(goal),
+        )  # fmt: skip
         out = self._run("classical", run_classical, request, goal_handle, result, bag, progress)
         result.measurements_collected = out.collected
+        _bench_result(result, out.bench)
         return self._calibrated(goal_handle, result, out)
 
     def _calibrated(self, goal_handle: Any, result: Any, out: Any) -> Any:
@@ -342,6 +350,31 @@ class CalibrationActions:
         elif cal.has_image:
             p = image_to_robot(np.array([centroid.u, centroid.v]), camera_of(cal))
             result.error_m = math.hypot(p[0] - goal.a, p[1] - goal.b)
+
+
+def _design_fields(goal: Any) -> dict[str, Any]:
+    """A self or classical goal's design fields as request fields (Refused if malformed)."""
+    return {
+        "design": str(goal.design),
+        "target_sigma": target_sigma_pairs(goal.target_sigma_names, goal.target_sigma_values),
+        "max_bench_s": float(goal.max_bench_s),
+    }
+
+
+def _design_feedback(feedback: Any, e: ProgressEvent) -> None:
+    """Stage "design": the σ the design predicts, before any motion."""
+    feedback.predicted_names = [n for n, _ in e.predicted]
+    feedback.predicted_sigma = [float(v) for _, v in e.predicted]
+
+
+def _bench_result(result: Any, bench: Any) -> None:
+    """A run's `session_runs.BenchRecord` in a SelfCalibrate / ClassicalCalibrate result."""
+    result.predicted_names = list(bench.predicted_sigma)
+    result.predicted_sigma = [float(v) for v in bench.predicted_sigma.values()]
+    result.predicted_bench_s = float(bench.predicted_bench_s)
+    result.bench_s = float(bench.bench_s)
+    result.frames = int(bench.frames)
+    result.frames_per_pose = float(bench.frames_per_pose)
 
 
 def _iso_point(p: Any, to_m: Callable[[float], float]) -> Iso9283Point:

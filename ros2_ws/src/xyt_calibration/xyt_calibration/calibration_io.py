@@ -5,7 +5,8 @@
 and service answer). `Driver` holds the clients of the driver (``/xyt/move_joints``,
 ``/xyt/stop``, ``/xyt/controller_info``). `RosRig` is `xyt_core.procedures.Rig` on
 the graph: moves through MoveJoints goals, centroids only from frames stamped after
-the move that preceded them had finished.
+the move that preceded them had settled (the driver's ``MoveJoints.Result.settled_at``:
+frames taken while its result travelled back count, no extra wait).
 """
 
 from __future__ import annotations
@@ -189,7 +190,11 @@ class RosRig:
     """`procedures.Rig` on the graph: MoveJoints goals and settled-frame centroids.
 
     `p` is the node's parameter dict (read when used: move_timeout, vision_timeout,
-    service_timeout, settle_margin, frames_per_sample).
+    service_timeout, settle_margin, frames_per_sample). A frame counts when stamped
+    after the last move's ``settled_at`` (+ settle_margin); a driver that leaves it 0,
+    or a stamp before the goal was sent (another clock), falls back to when the
+    result arrived. `bench_span_s()`: node-clock seconds from the first move's goal
+    to the last frame used (issue 13's bench time).
     """
 
     def __init__(
@@ -204,6 +209,14 @@ class RosRig:
         self.last_joints: Joints | None = None
         self.frames_used = 0
         self.moves = 0
+        self.first_move_ns: int | None = None
+        self.last_frame_ns: int | None = None
+
+    def bench_span_s(self) -> float:
+        """[s, node clock] first move sent to last frame used (NaN before both)."""
+        if self.first_move_ns is None or self.last_frame_ns is None:
+            return math.nan
+        return (self.last_frame_ns - self.first_move_ns) * 1e-9
 
     def cancelled(self) -> bool:
         return self.goal_handle is not None and self.goal_handle.is_cancel_requested
@@ -249,6 +262,9 @@ class RosRig:
         if not client.wait_for_server(timeout_sec=p["service_timeout"]):
             raise MoveFailed("the driver's /xyt/move_joints action is not available")
         goal = MoveJoints.Goal(x=float(x), y=float(y), theta=float(theta), timeout=0.0)
+        sent_ns = self.node.get_clock().now().nanoseconds
+        if self.first_move_ns is None:
+            self.first_move_ns = sent_ns
         handle = self._wait(client.send_goal_async(goal), p["service_timeout"], "the driver")
         if handle is None:
             raise MoveFailed(f"the driver did not answer the move goal to {where}")
@@ -278,7 +294,10 @@ class RosRig:
                 f"{where}: {result.message or 'no reason given'}{code}"
             )
         self.moves += 1
-        self.settled_ns = self.node.get_clock().now().nanoseconds
+        settled_ns = stamp_ns(result.settled_at)
+        if settled_ns < sent_ns:  # not filled in, or on another clock: when the result came
+            settled_ns = self.node.get_clock().now().nanoseconds
+        self.settled_ns = settled_ns
         self.last_joints = Joints(result.x, result.y, result.theta)
         return self.last_joints
 
@@ -293,6 +312,7 @@ class RosRig:
             after = stamp_ns(msg.header.stamp)
             samples.append(msg)
             self.frames_used += 1
+            self.last_frame_ns = after
             if not msg.found:
                 break
         found = [m for m in samples if m.found]

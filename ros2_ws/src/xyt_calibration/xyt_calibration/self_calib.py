@@ -1,6 +1,7 @@
 """self_calib: the user's command; sends the calibration node's actions and shows progress.
 
     self_calib [self] [--poses N] [--step-deg D] ...   SelfCalibrate (the default)
+    self_calib self --design optimal --target-sigma length=20e-9   designed poses (issue 13)
     self_calib scale [--width UM] [--height UM]        CalibrateScale (eq. 7)
     self_calib classical [--measurements N]            ClassicalCalibrate
     self_calib validate [--model self|classical]       Validate (ISO 9283)
@@ -141,6 +142,8 @@ class ProgressBar:
 
 def feedback_detail(kind: str, fb: Any) -> str:
     """What the bar shows beside the percentage for one feedback message."""
+    if kind in ("self", "classical") and fb.stage == "design":
+        return "designed, predicted sigma " + predicted_text(fb.predicted_names, fb.predicted_sigma)
     if kind == "self":
         if fb.stage == "identify":
             return f"identify, cost {fb.cost:.4g}"
@@ -154,6 +157,31 @@ def feedback_detail(kind: str, fb: Any) -> str:
     if kind == "validate":
         return f"point P{fb.point + 1}, cycle {fb.cycle + 1}"
     return fb.stage
+
+
+def predicted_text(names: Any, sigma: Any) -> str:
+    """'gamma 12.3 arcsec, length 16.2 nm, ...' of a design's predicted σ (SI in)."""
+    units = {"length": (1e9, "nm"), "u0": (1e3, "mpx"), "v0": (1e3, "mpx")}
+    parts = []
+    for name, value in zip(names, sigma, strict=False):
+        k, unit = units.get(name, (math.degrees(1.0) * 3600.0, "arcsec"))
+        parts.append(f"{name} {value * k:.3g} {unit}")
+    return ", ".join(parts)
+
+
+def describe_bench(result: Any) -> list[str]:
+    """Predicted σ (designed runs), bench seconds and frames per pose of a result."""
+    lines = []
+    if len(result.predicted_names):
+        sigma = predicted_text(result.predicted_names, result.predicted_sigma)
+        lines.append(
+            f"  design: predicted sigma {sigma}, predicted {result.predicted_bench_s:.1f} bench s"
+        )
+    lines.append(
+        f"  bench time {result.bench_s:.1f} s, {result.frames} frames, "
+        f"{result.frames_per_pose:.2f} frames per pose"
+    )
+    return lines
 
 
 def describe_calibration(msg: Any) -> list[str]:
@@ -179,6 +207,7 @@ def describe_result(kind: str, result: Any) -> list[str]:
     if kind in ("self", "classical"):
         lines.append(f"{'Self' if kind == 'self' else 'Classical'} calibration:")
         lines += describe_calibration(result.calibration)
+        lines += describe_bench(result)
     elif kind == "scale":
         lines.append(
             f"Scale factor: lambda = {result.scale * 1e6:.5f} ± {result.scale_std * 1e6:.5f} µm/px "
@@ -227,7 +256,7 @@ def build_goal(client: CalibrationClient, args: argparse.Namespace) -> Any:
         )
         if args.target is not None:
             fields.update(use_target=True, target_u=args.target[0], target_v=args.target[1])
-        return client.goal("self", **fields)
+        return client.goal("self", **fields, **design_fields(args))
     if kind == "scale":
         return client.goal(
             "scale",
@@ -244,6 +273,7 @@ def build_goal(client: CalibrationClient, args: argparse.Namespace) -> Any:
             side=args.side * 1e-6,
             seed=args.seed,
             apply=not args.no_apply,
+            **design_fields(args),
         )
     if kind == "validate":
         return client.goal(
@@ -257,6 +287,38 @@ def build_goal(client: CalibrationClient, args: argparse.Namespace) -> Any:
         b=args.b * scale,
         theta=math.radians(args.theta_deg),
         measure=args.measure,
+    )
+
+
+def design_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """--design, --target-sigma NAME=VALUE (SI), --max-bench-s as goal fields."""
+    names, values = [], []
+    for item in args.target_sigma or []:
+        name, sep, value = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            values.append(float(value))
+        except ValueError:
+            raise GoalFailed(f"--target-sigma wants NAME=VALUE (SI), got {item!r}") from None
+        names.append(name.strip())
+    return dict(
+        design=args.design, target_sigma_names=names, target_sigma_values=values,
+        max_bench_s=args.max_bench_s,
+    )  # fmt: skip
+
+
+def _design_arguments(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument(
+        "--design", choices=("paper", "optimal"), default="",
+        help=f"optimal: {what} chosen by optimal design from the active calibration (paper)",
+    )  # fmt: skip
+    p.add_argument(
+        "--target-sigma", action="append", metavar="NAME=VALUE",
+        help="--design optimal: requested sigma of a parameter, SI (rad, m, px); repeatable",
+    )  # fmt: skip
+    p.add_argument(
+        "--max-bench-s", type=float, default=0.0, help="--design optimal: bench time budget [s]"
     )
 
 
@@ -295,13 +357,14 @@ def parser() -> argparse.ArgumentParser:
     sub = top.add_subparsers(dest="command")
 
     s = sub.add_parser("self", parents=[common], help="self-calibration (II-B)")
-    s.add_argument("--poses", type=int, default=72, help="number of poses (72)")
+    s.add_argument("--poses", type=int, default=0, help="number of poses (72; 0 = the node's)")
     s.add_argument("--step-deg", type=float, default=5.0, help="Theta step [deg] (5)")
     s.add_argument("--start-deg", type=float, default=0.0, help="first Theta [deg] (0)")
     s.add_argument("--tolerance", type=float, default=0.0, help="servo tolerance [px] (node's)")
     s.add_argument("--target", type=float, nargs=2, metavar=("U", "V"), help="fixed point [px]")
     s.add_argument("--seed", type=int, default=0, help="differential evolution seed (0)")
     s.add_argument("--no-apply", action="store_true", help="do not make the result active")
+    _design_arguments(s, "poses")
 
     c = sub.add_parser("scale", parents=[common], help="scale factor lambda (eq. 7)")
     c.add_argument("--width", type=float, default=0.0, help="rectangle along X [um] (node's)")
@@ -310,11 +373,14 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--no-apply", action="store_true", help="do not make lambda active")
 
     k = sub.add_parser("classical", parents=[common], help="classical calibration (II-C)")
-    k.add_argument("--measurements", type=int, default=1081, help="measurements (1081)")
+    k.add_argument(
+        "--measurements", type=int, default=0, help="measurements (1081; 0 = the node's)"
+    )
     k.add_argument("--squares", type=int, default=5, help="squares (5)")
     k.add_argument("--side", type=float, default=0.0, help="largest square side [um] (300)")
     k.add_argument("--seed", type=int, default=0, help="differential evolution seed (0)")
     k.add_argument("--no-apply", action="store_true", help="do not make the result active")
+    _design_arguments(k, "measurement points")
 
     v = sub.add_parser("validate", parents=[common], help="ISO 9283 validation (IV-B)")
     v.add_argument("--model", choices=("self", "classical", ""), default="", help="model")
