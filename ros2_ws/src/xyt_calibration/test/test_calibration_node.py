@@ -540,6 +540,38 @@ def test_move_tool_tip_in_the_image(sim):
     assert (result.x, result.y) == pytest.approx((x, y), abs=0.05e-6)
 
 
+def test_designed_self_calibration_one_step_servo_matches_the_truth(sim):
+    """Issue 13: design 'optimal' from the active (validated self) calibration as prior;
+    the predicted sigma comes before any motion, the one-step servo takes at most two
+    settled frames per pose, and the result says the bench time it took."""
+    status, result, feedback = sim.run("self", design="optimal", poses=8, seed=3, apply=False)
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    assert result.poses_collected == 8
+    within_3_sigma(result.calibration, sim.truth)
+    assert feedback[0].stage == "design", [f.stage for f in feedback[:3]]
+    assert list(feedback[0].predicted_names) == ["gamma", "length", "tau"]
+    assert list(result.predicted_sigma) == pytest.approx(list(feedback[0].predicted_sigma))
+    assert all(s > 0 for s in result.predicted_sigma) and result.predicted_bench_s > 0
+    assert 8 <= result.frames <= 16 and result.frames_per_pose <= 2.0
+    assert math.isfinite(result.bench_s) and result.bench_s > 0
+    data = read_dataset(result.dataset_path)
+    assert len(data) == 8 and data.metadata["servo"] == "one-step"
+
+
+def test_unreachable_target_sigma_is_refused_before_any_motion(sim):
+    csvs = set((sim.work / "sessions").glob("*.csv"))
+    t0, before, _ = _joint_state(sim)
+    status, result, feedback = sim.run(
+        "self", design="optimal", target_sigma_names=["length"], target_sigma_values=[1e-12]
+    )
+    assert status == GoalStatus.STATUS_ABORTED
+    assert result.message.startswith("refused: ") and "best achievable" in result.message
+    assert "length" in result.message and not feedback
+    assert result.dataset_path == "" and set((sim.work / "sessions").glob("*.csv")) == csvs
+    _, after, velocity = _joint_state(sim, after=t0 + 0.5)
+    assert np.all(velocity == 0.0) and after == pytest.approx(before, abs=1e-9)
+
+
 def test_unreachable_validation_point_is_reported(sim):
     status, result, _ = sim.run(
         "validate", model="self", cycles=2, points_a=[200e-6, 9e-3], points_b=[150e-6, 0.0]
