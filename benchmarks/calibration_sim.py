@@ -24,6 +24,17 @@ L, tau, zeta are unaffected). The classical entry also gives
 `param_error_platform_frame` and `error_over_sigma_platform_frame` against the
 unshifted values, and `targets` both checks.
 
+Then the designed runs of issue 13 on the same graph, the active (validated) self
+calibration as the design's prior: a self-calibration designed for the paper run's
+σ (one-step servo), the most precise classical design within 60 bench seconds, and
+the classical design asked for the paper run's σ within 60 s (refused before any
+motion: σ_L ≥ sλ/√N). Per method, `designed` holds `bench_s` (the node's clock,
+first move to last frame), `frames`, `frames_per_pose`, `predicted_sigma`,
+`predicted_bench_s`, `sigma` and `sigma_ratio` (achieved σ over the paper run's σ,
+per parameter) and `error_over_sigma`; the paper runs get their `bench_s` and
+`frames_per_pose` too; `targets` adds the issue's checks (self ≤ 30 bench s with
+every ratio ≤ 1 and ≤ 2 frames per pose; classical ≤ 60 bench s with every ratio ≤ 1).
+
     python benchmarks/calibration_sim.py [--time-scale 1.0] [--quick]
 """
 
@@ -47,6 +58,75 @@ def _errors(msg, truth):
     return error, sigma, ratio
 
 
+def _paper_sigma(steps, method):
+    """(names, σ) the paper-preset run of `method` achieved, or None when it failed."""
+    step = steps.get(method)
+    if step is None or not step.ok:
+        return None
+    msg = step.result.calibration
+    return list(msg.parameter_names), [float(s) for s in msg.std_dev]
+
+
+def _designed_steps(config):
+    """The issue 13 runs after the protocol: (name, kind, fields(steps))."""
+
+    def self_fields(steps):
+        paper = _paper_sigma(steps, "self")
+        fields = {"design": "optimal", "seed": config.seed, "apply": False}
+        if paper is None:
+            return {**fields, "poses": config.poses}
+        return {**fields, "target_sigma_names": paper[0], "target_sigma_values": paper[1]}
+
+    def classical_fields(steps):
+        return {"design": "optimal", "max_bench_s": 60.0, "seed": config.seed, "apply": False}
+
+    def classical_at_paper_sigma(steps):
+        paper = _paper_sigma(steps, "classical") or ([], [])
+        return {**classical_fields(steps), "target_sigma_names": paper[0],
+                "target_sigma_values": paper[1]}  # fmt: skip
+
+    return (
+        ("self-designed", "self", self_fields),
+        ("classical-designed", "classical", classical_fields),
+        ("classical-designed-at-paper-sigma", "classical", classical_at_paper_sigma),
+    )
+
+
+def _designed_entry(step, paper, truth):
+    """The designed run's bench time, frames and σ against the paper run's."""
+    if step is None or not step.ok:
+        return {"error": step.result.message if step else "not run"}
+    r, msg = step.result, step.result.calibration
+    error, sigma, ratio = _errors(msg, truth)
+    reference = dict(zip(*paper, strict=True)) if paper is not None else {}
+    return {
+        "points": int(msg.measurement_count),
+        "bench_s": r.bench_s,
+        "frames": int(r.frames),
+        "frames_per_pose": r.frames_per_pose,
+        "predicted_sigma": dict(zip(r.predicted_names, r.predicted_sigma, strict=True)),
+        "predicted_bench_s": r.predicted_bench_s,
+        "sigma": sigma,
+        "paper_sigma": reference,
+        "sigma_ratio": {n: sigma[n] / reference[n] for n in sigma if reference.get(n, 0) > 0},
+        "error_over_sigma": ratio,
+        "sim_s": step.sim_s,
+        "wall_s": step.wall_s,
+    }
+
+
+def _show_designed(method, entry):
+    if "error" in entry:
+        print(f"{method} designed: FAILED: {entry['error']}")
+        return
+    ratios = ", ".join(f"{n} {v:.3f}" for n, v in entry["sigma_ratio"].items())
+    print(
+        f"{method} designed: {entry['points']} points, {entry['bench_s']:.1f} bench s "
+        f"(predicted {entry['predicted_bench_s']:.1f}), {entry['frames']} frames, "
+        f"{entry['frames_per_pose']:.3f} frames/pose; sigma/paper run's sigma: {ratios}"
+    )
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--time-scale", type=float, default=1.0)
@@ -61,6 +141,7 @@ def main(argv=None):
         cycles=5 if args.quick else 30,
         workdir=args.workdir or Path(tempfile.mkdtemp(prefix="xyt-bench-calibration-")),
     )
+    config.extra_steps = _designed_steps(config)
     steps, truth, report, workdir = run_demo(config, say=print, progress=False)
     print("\n".join(summary_lines(steps, truth)))
     print(f"report: {report}")
@@ -99,6 +180,8 @@ def main(argv=None):
             "param_error": error,
             "param_sigma": sigma,
             "error_over_sigma": ratio,
+            "bench_s": step.result.bench_s,
+            "frames_per_pose": step.result.frames_per_pose,
         }
         if method == "classical":
             raw_error, _, raw_ratio = _errors(msg, truth)
@@ -123,15 +206,40 @@ def main(argv=None):
         else:
             validation[model] = {"error": step.result.message if step else "not run"}
     out["validation"] = validation
+    for method in ("self", "classical"):
+        truth_of = truth if method == "self" else encoder
+        entry = _designed_entry(steps.get(f"{method}-designed"), _paper_sigma(steps, method),
+                                truth_of)  # fmt: skip
+        _show_designed(method, entry)
+        out.setdefault(method, {})["designed"] = entry
+    refused = steps.get("classical-designed-at-paper-sigma")
+    refusal = refused.result.message if refused is not None and not refused.ok else None
+    print(f"classical designed for the paper run's sigma within 60 bench s: {refusal or 'met'}")
+    out["classical"]["designed_at_paper_sigma_within_60_s"] = refusal
+    self_d, cla_d = out["self"]["designed"], out["classical"]["designed"]
     out["targets"] = {
         "self_sim_s_under_180": out.get("self", {}).get("sim_s", math.inf) < 180.0,
         "classical_sim_s_under_300": out.get("classical", {}).get("sim_s", math.inf) < 300.0,
         "every_parameter_within_3_sigma": all(within),
         "every_parameter_within_3_sigma_platform_frame": all(within_platform),
         "validated_AP_under_1_um": all(v.get("AP_um", math.inf) < 1.0 for v in validation.values()),
+        "self_designed_bench_s_le_30": self_d.get("bench_s", math.inf) <= 30.0,
+        "self_designed_sigma_ratio_le_1": _ratios_le_1(self_d),
+        "self_designed_frames_per_pose_le_2": self_d.get("frames_per_pose", math.inf) <= 2.0,
+        "classical_designed_bench_s_le_60": cla_d.get("bench_s", math.inf) <= 60.0,
+        "classical_designed_sigma_ratio_le_1": _ratios_le_1(cla_d),
     }
+    print("targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in
+                                  out["targets"].items()))  # fmt: skip
     print(json.dumps(out, allow_nan=True))
-    return 0 if len(steps) == 5 and all(s.ok for s in steps.values()) else 1
+    protocol = ("scale", "self", "classical", "validate-self", "validate-classical")
+    paper_ok = all(steps.get(n) is not None and steps[n].ok for n in protocol)
+    return 0 if paper_ok else 1
+
+
+def _ratios_le_1(entry):
+    ratios = entry.get("sigma_ratio", {})
+    return bool(ratios) and all(r <= 1.0 for r in ratios.values())
 
 
 if __name__ == "__main__":

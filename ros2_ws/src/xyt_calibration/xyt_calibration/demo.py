@@ -334,6 +334,9 @@ class DemoConfig:
     error_budget: str = "ideal"  # the simulated bench's error budget (name or YAML file)
     budget_seed: int = 0  # which bench of the budget's make
     private_domain: bool = True  # own ROS domain, so no other graph interferes
+    #: steps after the protocol, each (name, kind, fields(steps so far) -> goal fields); run
+    #: whatever the one before gave (e.g. benchmarks/calibration_sim.py's designed runs)
+    extra_steps: tuple[tuple[str, str, Callable[[dict[str, Any]], dict[str, Any]]], ...] = ()
 
 
 def run_demo(
@@ -419,7 +422,10 @@ def run_demo(
             ("validate-self", "validate", {"model": "self", "cycles": config.cycles}),
             ("validate-classical", "validate", {"model": "classical", "cycles": config.cycles}),
         ]
-        for name, kind, fields in plan:
+        extra = {name for name, _, _ in config.extra_steps}
+        for name, kind, fields in [*plan, *config.extra_steps]:
+            if callable(fields):
+                fields = fields(steps)
             bar = ProgressBar(f"{name:<18}") if progress else None
 
             def on_feedback(fb: Any, bar: ProgressBar | None = bar, kind: str = kind) -> None:
@@ -437,7 +443,7 @@ def run_demo(
                 f"{ACTIONS[kind][0]:<18} {state} ({step.wall_s:.0f} s wall, "
                 f"{step.sim_s:.0f} s simulated, {step.frames} frames)"
             )
-            if not step.ok:
+            if not step.ok and name not in extra:
                 break
         report = combined_report(workdir / "reports", truth, steps)
         return steps, truth, report, workdir
