@@ -25,13 +25,15 @@ L, tau, zeta are unaffected). The classical entry also gives
 unshifted values, and `targets` both checks.
 
 Then the designed runs of issue 13 on the same graph, the active (validated) self
-calibration as the design's prior: a self-calibration designed for the paper run's
-σ (one-step servo), the most precise classical design within 60 bench seconds, and
-the classical design asked for the paper run's σ within 60 s (refused before any
-motion: σ_L ≥ sλ/√N). Per method, `designed` holds `bench_s` (the node's clock,
+calibration as the design's prior: a self-calibration designed for the paper
+protocol's σ (its predicted σ, ``design.paper_self_calibration_design``, the design's
+own noise model; one-step servo), the most precise classical design within 60 bench
+seconds, and the classical design asked for the paper protocol's σ within 60 s
+(refused before any motion: σ_L ≥ sλ/√N). Per method, `designed` holds `bench_s` (the node's clock,
 first move to last frame), `frames`, `frames_per_pose`, `predicted_sigma`,
 `predicted_bench_s`, `sigma` and `sigma_ratio` (achieved σ over the paper run's σ,
-per parameter) and `error_over_sigma`; the paper runs get their `bench_s` and
+per parameter), `predicted_sigma_ratio` (the design's over the preset's) and
+`error_over_sigma`; the paper runs get their `bench_s` and
 `frames_per_pose` too; `targets` adds the issue's checks (self ≤ 30 bench s with
 every ratio ≤ 1 and ≤ 2 frames per pose; classical ≤ 60 bench s with every ratio ≤ 1).
 
@@ -48,6 +50,14 @@ import tempfile
 from pathlib import Path
 
 from xyt_calibration.demo import DemoConfig, encoder_frame_truth, run_demo, summary_lines
+from xyt_core.design import paper_classical_design, paper_self_calibration_design
+from xyt_core.kinematics import PAPER_CAMERA, PAPER_SELF_CALIBRATION
+
+#: the paper protocols' predicted σ on the simulator (sim.yaml's truth is the paper's)
+PRESET_SIGMA = {
+    "self": paper_self_calibration_design(PAPER_SELF_CALIBRATION, PAPER_CAMERA).sigma,
+    "classical": paper_classical_design(PAPER_SELF_CALIBRATION, PAPER_CAMERA).sigma,
+}
 
 
 def _errors(msg, truth):
@@ -70,20 +80,19 @@ def _paper_sigma(steps, method):
 def _designed_steps(config):
     """The issue 13 runs after the protocol: (name, kind, fields(steps))."""
 
+    def at_preset_sigma(method):
+        sigma = PRESET_SIGMA[method]
+        return {"target_sigma_names": list(sigma), "target_sigma_values": list(sigma.values())}
+
     def self_fields(steps):
-        paper = _paper_sigma(steps, "self")
-        fields = {"design": "optimal", "seed": config.seed, "apply": False}
-        if paper is None:
-            return {**fields, "poses": config.poses}
-        return {**fields, "target_sigma_names": paper[0], "target_sigma_values": paper[1]}
+        return {"design": "optimal", "seed": config.seed, "apply": False,
+                **at_preset_sigma("self")}  # fmt: skip
 
     def classical_fields(steps):
         return {"design": "optimal", "max_bench_s": 60.0, "seed": config.seed, "apply": False}
 
     def classical_at_paper_sigma(steps):
-        paper = _paper_sigma(steps, "classical") or ([], [])
-        return {**classical_fields(steps), "target_sigma_names": paper[0],
-                "target_sigma_values": paper[1]}  # fmt: skip
+        return {**classical_fields(steps), **at_preset_sigma("classical")}
 
     return (
         ("self-designed", "self", self_fields),
@@ -92,19 +101,23 @@ def _designed_steps(config):
     )
 
 
-def _designed_entry(step, paper, truth):
+def _designed_entry(method, step, paper, truth):
     """The designed run's bench time, frames and σ against the paper run's."""
     if step is None or not step.ok:
         return {"error": step.result.message if step else "not run"}
     r, msg = step.result, step.result.calibration
     error, sigma, ratio = _errors(msg, truth)
     reference = dict(zip(*paper, strict=True)) if paper is not None else {}
+    predicted = dict(zip(r.predicted_names, r.predicted_sigma, strict=True))
+    preset = PRESET_SIGMA[method]
     return {
         "points": int(msg.measurement_count),
         "bench_s": r.bench_s,
         "frames": int(r.frames),
         "frames_per_pose": r.frames_per_pose,
-        "predicted_sigma": dict(zip(r.predicted_names, r.predicted_sigma, strict=True)),
+        "predicted_sigma": predicted,
+        "preset_predicted_sigma": preset,
+        "predicted_sigma_ratio": {n: v / preset[n] for n, v in predicted.items()},
         "predicted_bench_s": r.predicted_bench_s,
         "sigma": sigma,
         "paper_sigma": reference,
@@ -120,10 +133,12 @@ def _show_designed(method, entry):
         print(f"{method} designed: FAILED: {entry['error']}")
         return
     ratios = ", ".join(f"{n} {v:.3f}" for n, v in entry["sigma_ratio"].items())
+    predicted = ", ".join(f"{n} {v:.3f}" for n, v in entry["predicted_sigma_ratio"].items())
     print(
         f"{method} designed: {entry['points']} points, {entry['bench_s']:.1f} bench s "
         f"(predicted {entry['predicted_bench_s']:.1f}), {entry['frames']} frames, "
-        f"{entry['frames_per_pose']:.3f} frames/pose; sigma/paper run's sigma: {ratios}"
+        f"{entry['frames_per_pose']:.3f} frames/pose; sigma/paper run's sigma: {ratios}; "
+        f"predicted sigma/preset's: {predicted}"
     )
 
 
@@ -208,13 +223,13 @@ def main(argv=None):
     out["validation"] = validation
     for method in ("self", "classical"):
         truth_of = truth if method == "self" else encoder
-        entry = _designed_entry(steps.get(f"{method}-designed"), _paper_sigma(steps, method),
-                                truth_of)  # fmt: skip
+        entry = _designed_entry(method, steps.get(f"{method}-designed"),
+                                _paper_sigma(steps, method), truth_of)  # fmt: skip
         _show_designed(method, entry)
         out.setdefault(method, {})["designed"] = entry
     refused = steps.get("classical-designed-at-paper-sigma")
     refusal = refused.result.message if refused is not None and not refused.ok else None
-    print(f"classical designed for the paper run's sigma within 60 bench s: {refusal or 'met'}")
+    print(f"classical designed for the preset's sigma within 60 bench s: {refusal or 'met'}")
     out["classical"]["designed_at_paper_sigma_within_60_s"] = refusal
     self_d, cla_d = out["self"]["designed"], out["classical"]["designed"]
     out["targets"] = {

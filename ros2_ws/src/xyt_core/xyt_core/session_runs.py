@@ -274,7 +274,11 @@ def _designed(session: CalibrationSession, method: str, req: Any, count: int, de
             timing=BenchTiming(approach_margin_m=session.settings.approach_margin), **kw,
         )  # fmt: skip
     except DesignError as exc:
-        raise Refused(str(exc) if exc.best_sigma else f"no {method} design: {exc}") from exc
+        if not exc.best_sigma:
+            raise Refused(f"no {method} design: {exc}") from exc
+        best = ", ".join(f"{n} {v:.3g}" for n, v in exc.best_sigma.items())
+        # the best achievable first: a goal's message is bounded
+        raise Refused(f"best achievable sigma {best} (rad, m, px): {exc}") from exc
     except (ValueError, TypeError) as exc:
         raise Refused(f"{method} design: {exc}") from exc
     session.progress(ProgressEvent("design", 0.0, predicted=tuple(design.sigma.items())))
