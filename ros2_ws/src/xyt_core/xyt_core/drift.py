@@ -54,6 +54,7 @@ __all__ = [
     "ReanchorDesign",
     "ReanchorResult",
     "REANCHOR_NOISE",
+    "TEMPERATURE_MIN_CHANGE_K",
     "apply_offset",
     "design_reanchor",
     "estimate_reanchor",
@@ -66,6 +67,10 @@ DRIFT_MODEL_VERSION = "xyt_drift_model/1"
 REANCHOR_NOISE = NoiseModel(
     joint_sigma_m=0.1e-6, theta_sigma_rad=2e-6, centroid_sigma_px=0.1, servo_tolerance_px=0.0
 )
+
+
+#: smallest temperature change [K] since the calibration that the model regresses on
+TEMPERATURE_MIN_CHANGE_K = 0.05
 
 
 class DriftError(ValueError):
@@ -348,6 +353,12 @@ class DriftModel:
         n = len(self.observations)
         temps = n > 0 and all(math.isfinite(o.temperature_k) for o in self.observations)
         temps = temps and math.isfinite(self.temperature_ref_k)
+        # a temperature that has not changed since the calibration cannot carry a slope
+        temps = (
+            temps
+            and max(abs(o.temperature_k - self.temperature_ref_k) for o in self.observations)
+            >= TEMPERATURE_MIN_CHANGE_K
+        )
         if n == 0:
             return []
         if n < 3:

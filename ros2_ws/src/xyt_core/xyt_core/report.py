@@ -320,6 +320,54 @@ class RunReport:
         """A free section (e.g. the robot frame location, or why a step failed)."""
         self._sections[key] = _Section(title, text, order)
 
+    def add_drift(self, model: Any, result: Any = None, bench_s: float = math.nan) -> None:
+        """Drift section: this re-anchor (`drift.ReanchorResult`) and the drift history of
+        the calibration (`drift.DriftModel`), with its plot (drift-history.png)."""
+        lines = []
+        if result is not None:
+            lines.append(
+                f"Re-anchor from {result.n_poses} poses in {bench_s:.1f} s: tool tip shift "
+                f"{result.tip_shift_m * 1e6:.3f} ± {result.tip_shift_sigma_m * 1e6:.3f} µm; "
+                f"tool offset {result.tool_drift_m * 1e6:.3f} ± "
+                f"{result.tool_drift_sigma_m * 1e6:.3f} µm (ΔL {result.delta_length_m * 1e6:+.3f} "
+                f"µm, Δτ {math.degrees(result.delta_tau_rad) * 1e3:+.3f} mdeg); image offset "
+                f"{result.image_drift_px:.3f} ± {result.image_drift_sigma_px:.3f} px; residual "
+                f"RMS {result.residual_rms_px:.3f} px."
+            )
+        rows = []
+        for k, o in enumerate(model.observations):
+            sig = [math.sqrt(max(o.covariance[i][i], 0.0)) for i in range(4)]
+            rows.append([
+                str(k + 1), f"{o.t_s - model.t_ref_s:.1f}",
+                "–" if math.isnan(o.temperature_k) else f"{o.temperature_k - 273.15:.3f}",
+                f"{o.offset[0] * 1e6:+.3f} ± {sig[0] * 1e6:.3f}",
+                f"{o.offset[1] * 1e6:+.3f} ± {sig[1] * 1e6:.3f}",
+                f"{o.offset[2]:+.3f} ± {sig[2]:.3f}", f"{o.offset[3]:+.3f} ± {sig[3]:.3f}",
+                o.source,
+            ])  # fmt: skip
+        if rows:
+            lines.append(
+                _markdown_table(
+                    [
+                        "#",
+                        "t − t_cal [s]",
+                        "T [°C]",
+                        "d_x [µm]",
+                        "d_y [µm]",
+                        "δu0 [px]",
+                        "δv0 [px]",
+                        "source",
+                    ],
+                    rows,
+                )  # fmt: skip
+            )
+            lines.append(f"Model regressors: {', '.join(model.to_dict()['regressors'])}.")
+            self.plot_drift(model)
+        else:
+            lines.append("Not applied: the calibration's drift history is unchanged (empty).")
+        body = "\n\n".join(lines)
+        self._sections["drift"] = _Section("Drift and re-anchoring (issue 11)", body, 4)
+
     def write_summary(self) -> Path:
         """Write summary.md with every section added so far; returns its path."""
         parts = [f"# xyt calibration report: {self.name}", "", f"Created {self.created} (UTC)."]
@@ -494,6 +542,35 @@ class RunReport:
             fontsize=11,
         )
         return self._save(fig, f"iso9283-{result.model}.png")
+
+    def plot_drift(self, model: Any) -> Path:
+        """The drift history: tool offset [µm] and image offset [px] against time (and
+        temperature when known), each re-anchor with its 1σ bar."""
+        obs = model.observations
+        t = np.array([o.t_s - model.t_ref_s for o in obs])
+        off = np.array([o.offset for o in obs], dtype=float).reshape(-1, 4)
+        sig = np.sqrt(np.array([[o.covariance[i][i] for i in range(4)] for o in obs]))
+        sig = sig.reshape(-1, 4)
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.8), layout="constrained")
+        for i, (name, factor, ax) in enumerate((("d_x", 1e6, ax1), ("d_y", 1e6, ax1),
+                                                ("δu0", 1.0, ax2), ("δv0", 1.0, ax2))):  # fmt: skip
+            ax.errorbar(t, off[:, i] * factor, sig[:, i] * factor, fmt="o-", ms=4, capsize=3,
+                        label=name)  # fmt: skip
+        for ax, unit, title in ((ax1, "µm", "tool offset (L, τ)"), (ax2, "px", "image offset")):
+            ax.axhline(0.0, color="k", lw=0.8)
+            ax.set_xlabel("time since the calibration [s]")
+            ax.set_ylabel(f"[{unit}]")
+            ax.set_title(title, fontsize=10)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=9)
+        temps = [o.temperature_k for o in obs]
+        known = all(math.isfinite(v) for v in (*temps, model.temperature_ref_k))
+        if temps and known:
+            dt = ", ".join(f"{v - model.temperature_ref_k:+.2f}" for v in temps)
+            fig.suptitle(f"Drift history (ΔT at each re-anchor: {dt} K)", fontsize=11)
+        else:
+            fig.suptitle("Drift history", fontsize=11)
+        return self._save(fig, "drift-history.png")
 
     def _save(self, fig: Any, name: str) -> Path:
         path = self.path / name

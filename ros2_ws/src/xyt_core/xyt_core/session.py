@@ -36,6 +36,7 @@ import numpy as np
 
 from xyt_core.calibration_store import Calibration, CalibrationStore
 from xyt_core.dataset import DatasetError, DatasetWriter
+from xyt_core.drift import DriftError, DriftModel, apply_offset
 from xyt_core.identification import IdentificationCancelled
 from xyt_core.kinematics import CameraParameters, JointLimits, KinematicParameters
 from xyt_core.procedures import (
@@ -128,6 +129,32 @@ class CalibrationNotes:
         return out
 
 
+def _same_parameters(a: Calibration, b: Calibration) -> bool:
+    """Same method and parameters (a re-anchor only adds to the drift model)."""
+    same = a.method == b.method and a.identified_at == b.identified_at
+    return same and all(
+        (x == y) or (math.isnan(x) and math.isnan(y))
+        for x, y in zip(a.parameters.values(), b.parameters.values(), strict=True)
+    )
+
+
+def _calibration_sigma(cal: Calibration | None) -> tuple[float, float, float, float]:
+    """The calibration's own σ in DRIFT_COMPONENTS units (tool offset from σ_L and L σ_τ;
+    σ_u0, σ_v0), defaults where not identified."""
+    default = DriftModel().calibration_sigma
+    if cal is None:
+        return default
+
+    def sigma(name: str) -> float:
+        s = cal.sigma(name)
+        return float(s) if s is not None and math.isfinite(s) else math.nan
+
+    tool = math.hypot(sigma("length"), cal.length * sigma("tau"))
+    values = (tool, tool, sigma("u0"), sigma("v0"))
+    pairs = zip(values, default, strict=True)
+    return tuple(v if math.isfinite(v) and v > 0 else d for v, d in pairs)  # type: ignore
+
+
 def _finite_float(value: Any) -> float | None:
     try:
         f = float(value)
@@ -143,7 +170,9 @@ class CalibrationState:
     """The active calibration (stored), the latest of each method, the scale path's Jacobian.
 
     Thread-safe. `on_change(cal, path)` runs after a calibration became active (the node
-    publishes it); `known_limits()` gives the driver's soft limits stored with it, if known.
+    publishes it); `known_limits()` gives the driver's soft limits stored with it, if known;
+    `conditions()` the time [s, the node's clock] and bench temperature [K, NaN if none]
+    now, for the drift model (`drift_estimate`, `compensated`).
     """
 
     def __init__(
@@ -151,10 +180,15 @@ class CalibrationState:
         store: CalibrationStore,
         on_change: Callable[[Calibration, str], None] = lambda _c, _p: None,
         known_limits: Callable[[], JointLimits | None] = lambda: None,
+        conditions: Callable[[], tuple[float, float]] = lambda: (time.time(), math.nan),
     ) -> None:
         self.store = store
         self.on_change = on_change
         self.known_limits = known_limits
+        self.conditions = conditions
+        #: (t [s], T [K]) when the active calibration became active: the drift model's
+        #: reference when a first re-anchor creates it (see `drift_model`)
+        self.active_since: tuple[float, float] = (math.nan, math.nan)
         self.lock = threading.RLock()
         self.active: Calibration | None = None
         self.active_path = ""
@@ -169,9 +203,18 @@ class CalibrationState:
         if cal is not None:
             with self.lock:
                 self.active, self.active_path = cal, str(self.store.active_path)
+                self.active_since = self.now()
                 if cal.method in MODEL_METHODS:
                     self.latest[cal.method] = cal
         return cal
+
+    def now(self) -> tuple[float, float]:
+        """(t [s], T [K]) now from `conditions` (NaN where unknown)."""
+        try:
+            t, temp = self.conditions()
+            return float(t), float(temp)
+        except Exception:  # noqa: BLE001 - unknown conditions leave the drift model uncompensated
+            return math.nan, math.nan
 
     def snapshot(self) -> tuple[Calibration | None, str]:
         """The active calibration and where it is stored."""
@@ -183,11 +226,69 @@ class CalibrationState:
         with self.lock:
             if path is None:
                 path = str(self.store.save(cal, self.known_limits()))
+            previous = self.active
             self.active, self.active_path = cal, path
+            if not (previous is not None and _same_parameters(previous, cal)):
+                self.active_since = self.now()  # a re-anchor keeps the calibration's time
             if cal.method in MODEL_METHODS:
                 self.latest[cal.method] = cal
         self.on_change(cal, path)
         return path
+
+    # -- drift (xyt_core.drift) ---------------------------------------------------------------
+
+    def drift_model(self, cal: Calibration | None = None) -> DriftModel:
+        """The drift model of `cal` (default: the active calibration); a new one, referred to
+        the time and temperature at which the calibration became active, if it has none.
+
+        Decision: the node knows no temperature of a calibration's measurements, so a
+        calibration's reference conditions are those when it became active here (for one
+        identified and applied in this node: the end of its run; for one loaded from a file:
+        the load, i.e. the drift since it was made is attributed to the time after loading)."""
+        with self.lock:
+            cal = cal if cal is not None else self.active
+            t_ref, temp_ref = self.active_since
+        if cal is not None and cal.drift_model:
+            return DriftModel.from_dict(cal.drift_model)
+        sigma = _calibration_sigma(cal)
+        return DriftModel(t_ref if math.isfinite(t_ref) else 0.0, temp_ref, sigma)
+
+    def drift_estimate(
+        self, t_s: float | None = None, temperature_k: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The active calibration's drift δ (DRIFT_COMPONENTS: d_x, d_y [m], δu0, δv0 [px])
+        and its 4×4 covariance at t, T (default: now); None without re-anchors or when the
+        model needs a temperature that is unknown."""
+        with self.lock:
+            cal = self.active
+        if cal is None or not cal.drift_model:
+            return None
+        now_t, now_temp = self.now()
+        t = now_t if t_s is None else float(t_s)
+        temp = now_temp if temperature_k is None else float(temperature_k)
+        try:
+            model = DriftModel.from_dict(cal.drift_model)
+            if not model.observations:
+                return None
+            return model.predict(t, temp)
+        except DriftError:
+            return None
+
+    def compensated(self, cal: Calibration | None = None) -> tuple[Calibration | None, bool]:
+        """`cal` (default: the active one) with the drift model's current estimate applied
+        to L, τ, u0, v0 (`drift.apply_offset`), and whether it was; a calibration that is not
+        the active one, or has no estimate, is returned as is."""
+        with self.lock:
+            active = self.active
+        cal = active if cal is None else cal
+        if cal is None or cal is not active or not cal.has_kinematics:
+            return cal, False
+        estimate = self.drift_estimate()
+        if estimate is None:
+            return cal, False
+        values = apply_offset(cal.parameters, estimate[0])
+        changed = {k: values[k] for k in ("length", "tau", "u0", "v0")}
+        return cal.with_updates(**changed), True
 
     def remember(self, cal: Calibration) -> None:
         """The latest result of its method (validated by default), not made active."""

@@ -1,0 +1,198 @@
+"""Re-anchoring a calibration on the synthetic rig of test_procedures after a known drift,
+the drift model stored with the calibration and applied (no ROS)."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_procedures import CAMERA, TRUE, FakeRig
+from xyt_core.calibration_store import Calibration, CalibrationStore, read_calibration
+from xyt_core.dataset import read_dataset
+from xyt_core.drift import DriftModel, DriftObservation
+from xyt_core.kinematics import (
+    CameraParameters,
+    KinematicParameters,
+    joints_for_image_point,
+    robot_to_image,
+    tool_tip_position,
+)
+from xyt_core.procedures import CentroidSample, Joints
+from xyt_core.session import CalibrationSession, CalibrationState, IdentificationRunner, Refused
+from xyt_core.session_runs import (
+    ClassicalRequest,
+    ReanchorRequest,
+    ValidateRequest,
+    run_classical,
+    run_reanchor,
+    run_validate,
+)
+
+RUNNER = IdentificationRunner()
+T_REF = 293.15
+#: the injected drift: tool offset in the table frame [m], image offset [px]
+TOOL_D = np.array([0.40e-6, -0.25e-6])
+IMAGE_D = np.array([1.0, -0.6])
+
+
+def drifted_truth() -> tuple[KinematicParameters, CameraParameters]:
+    """The rig's truth after the drift (the tool vector L(cos τ, sin τ) + d, origin + δw0)."""
+    tool = TRUE.length * np.array([math.cos(TRUE.tau), math.sin(TRUE.tau)]) + TOOL_D
+    kin = KinematicParameters(TRUE.gamma, float(np.hypot(*tool)), math.atan2(tool[1], tool[0]))
+    cam = CameraParameters(CAMERA.scale, CAMERA.zeta, CAMERA.u0 + IMAGE_D[0],
+                           CAMERA.v0 + IMAGE_D[1])  # fmt: skip
+    return kin, cam
+
+
+class DriftedRig(FakeRig):
+    """FakeRig whose tool and camera have drifted (truth: `drifted_truth`)."""
+
+    def measure(self):
+        kin, cam = drifted_truth()
+        self.frames += 1
+        w = robot_to_image(tool_tip_position(*self.q, kin), cam)
+        w = w + self.rng.normal(0, self.centroid_sigma, 2)
+        return CentroidSample(True, float(w[0]), float(w[1]), float(self.frames), ""), Joints(
+            *self.reading()
+        )
+
+
+class Conditions:
+    def __init__(self):
+        self.t, self.temperature = 1000.0, T_REF
+
+    def __call__(self):
+        return self.t, self.temperature
+
+
+@pytest.fixture
+def bench(tmp_path):
+    conditions = Conditions()
+    state = CalibrationState(CalibrationStore(tmp_path / "store"), conditions=conditions)
+    (tmp_path / "sessions").mkdir()
+    (tmp_path / "reports").mkdir()
+
+    def session(sequence, rig):
+        return CalibrationSession(
+            sequence, rig, state, RUNNER,
+            sessions_dir=tmp_path / "sessions", reports_dir=tmp_path / "reports",
+        )  # fmt: skip
+
+    return state, session, conditions
+
+
+def image_error(cal: Calibration, truth, targets, theta=0.4) -> np.ndarray:
+    """Where the tool tip lands [px] minus the targets, moved by `cal`'s inverse kinematics."""
+    kin, cam = truth
+    x, y = joints_for_image_point(targets, theta, KinematicParameters(cal.gamma, cal.length,
+                                  cal.tau), CameraParameters(cal.scale, cal.zeta, cal.u0,
+                                  cal.v0))  # fmt: skip
+    return robot_to_image(tool_tip_position(x, y, theta, kin), cam) - targets
+
+
+TARGETS = np.array([[420.0, 330.0], [600.0, 420.0], [512.0, 384.0]])
+
+
+def test_reanchor_measures_the_injected_drift_and_its_model_restores_the_accuracy(bench):
+    state, session, conditions = bench
+    state.activate(Calibration(method="none", scale=CAMERA.scale))
+    cal = (
+        session("classical", FakeRig(seed=5))
+        .run(run_classical, ClassicalRequest(measurements=200, seed=2, apply=True))
+        .calibration
+    )
+    assert state.active is cal and state.compensated() == (cal, False)
+    e0 = image_error(cal, (TRUE, CAMERA), TARGETS)  # the calibration's own error
+    e1 = image_error(cal, drifted_truth(), TARGETS)
+    assert np.hypot(*(e1 - e0).T).min() > 0.5  # the drift moves the tip by > 0.5 px
+
+    conditions.t, conditions.temperature = 1600.0, T_REF + 1.0
+    out = session("reanchor", DriftedRig(seed=3)).run(run_reanchor, ReanchorRequest(apply=True))
+    r = out.result
+    assert 3 <= r.n_poses <= 6 and out.design.sigma_m <= 0.1e-6
+    assert r.tool_drift_m == pytest.approx(np.hypot(*TOOL_D), abs=4 * r.tool_drift_sigma_m)
+    cal_w0 = np.hypot(cal.sigma("u0"), cal.sigma("v0"))  # the calibration's own origin error
+    np.testing.assert_allclose(r.offset[2:], IMAGE_D, atol=4 * r.image_drift_sigma_px + 3 * cal_w0)
+    assert len(read_dataset(out.dataset_path).x) == r.n_poses
+    assert out.report_path and (Path(out.report_path) / "drift-history.png").is_file()
+
+    # stored: the YAML holds the history; the calibration's parameters are unchanged
+    stored = read_calibration(state.active_path)
+    model = DriftModel.from_dict(stored.drift_model)
+    assert len(model.observations) == 1 and model.temperature_ref_k == T_REF
+    assert model.t_ref_s == 1000.0 and stored.length == cal.length
+    assert model.to_dict()["regressors"] == ["temperature"]
+    # applied at the same temperature: the error is back to the calibration's own, within
+    # 3 sigma of the re-anchor's predicted image-point covariance
+    compensated, applied = state.compensated()
+    assert applied
+    e2 = image_error(compensated, drifted_truth(), TARGETS)
+    cov = r.tip_covariance_px2(0.4, cal.parameters)
+    for k in range(len(TARGETS)):
+        d = e2[k] - e0[k]
+        assert float(d @ np.linalg.solve(cov, d)) < 3.0**2 * 2, (d, np.sqrt(np.diag(cov)))
+    # half the temperature change: half the drift (the adaptive model, linear in T)
+    half = state.drift_estimate(temperature_k=T_REF + 0.5)
+    np.testing.assert_allclose(half[0], r.offset / 2, rtol=1e-6, atol=1e-15)
+    # a validation applies the drift model too
+    v = session("validate", DriftedRig(seed=4)).run(run_validate, ValidateRequest(cycles=2))
+    assert v.summary.ap_max_m < 0.3e-6
+
+    # a restarted node (a new state over the same store) applies the stored history
+    again = CalibrationState(CalibrationStore(state.store.directory), conditions=conditions)
+    assert again.load() is not None
+    np.testing.assert_allclose(again.drift_estimate()[0], r.offset, rtol=1e-9)
+    # a second re-anchor, not applied, leaves the model as it was
+    before = state.active.drift_model
+    session("reanchor", DriftedRig(seed=6)).run(run_reanchor, ReanchorRequest(poses=4))
+    assert state.active.drift_model == before
+
+
+def test_reanchor_refuses_without_a_full_calibration(bench):
+    state, session, _ = bench
+    with pytest.raises(Refused, match="re-anchor needs an active calibration"):
+        session("reanchor", FakeRig()).run(run_reanchor, ReanchorRequest())
+    state.activate(Calibration(method="none", scale=CAMERA.scale))
+    with pytest.raises(Refused, match="re-anchor needs"):
+        session("reanchor", FakeRig()).run(run_reanchor, ReanchorRequest())
+    state.activate(_truth_calibration())
+    with pytest.raises(Refused, match="at least 3 poses"):
+        session("reanchor", FakeRig()).run(run_reanchor, ReanchorRequest(poses=2))
+    with pytest.raises(Refused, match="finite"):
+        session("reanchor", FakeRig()).run(run_reanchor, ReanchorRequest(theta_start=math.nan))
+
+
+def _truth_calibration() -> Calibration:
+    return Calibration(method="classical", gamma=TRUE.gamma, length=TRUE.length, tau=TRUE.tau,
+                       scale=CAMERA.scale, zeta=CAMERA.zeta, u0=CAMERA.u0,
+                       v0=CAMERA.v0)  # fmt: skip
+
+
+def test_a_stored_drift_history_is_applied_after_loading(tmp_path):
+    """A calibration YAML with a drift history: forward kinematics applies its estimate."""
+    from xyt_core.calibration_store import write_calibration
+
+    cov = tuple(tuple(r) for r in np.diag([1e-16, 1e-16, 1e-4, 1e-4]))
+    model = DriftModel(t_ref_s=0.0, temperature_ref_k=T_REF)
+    model.add(DriftObservation(3600.0, (0.2e-6, 0.1e-6, 0.8, -0.4), cov, T_REF + 2.0))
+    cal = _truth_calibration().with_updates(drift_model=model.to_dict())
+    store = CalibrationStore(tmp_path)
+    write_calibration(store.active_path, cal)
+    state = CalibrationState(store, conditions=lambda: (7200.0, T_REF + 1.0))
+    state.load()
+    compensated, applied = state.compensated()
+    assert applied
+    assert compensated.u0 == pytest.approx(CAMERA.u0 + 0.4) and compensated.v0 == pytest.approx(
+        CAMERA.v0 - 0.2
+    )
+    tool = TRUE.length * np.array([math.cos(TRUE.tau), math.sin(TRUE.tau)])
+    moved = tool + np.array([0.1e-6, 0.05e-6])
+    assert compensated.length == pytest.approx(np.hypot(*moved), rel=1e-12)
+    # forward kinematics with it: the tool tip moves by the table-frame offset
+    q = (250e-6, 200e-6, TRUE.gamma)  # table frame along the robot frame
+    kin = KinematicParameters(compensated.gamma, compensated.length, compensated.tau)
+    shift = tool_tip_position(*q, kin) - tool_tip_position(*q, TRUE)
+    np.testing.assert_allclose(shift, [0.1e-6, 0.05e-6], atol=1e-12)
+    # no temperature known while the model needs one: not applied
+    state.conditions = lambda: (7200.0, math.nan)
+    assert state.compensated() == (state.active, False)
