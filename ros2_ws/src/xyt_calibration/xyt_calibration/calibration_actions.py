@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from xyt_core.drift import DRIFT_COMPONENTS, DriftObservation
 from xyt_core.errors import MESSAGE_LIMIT, bounded
 from xyt_core.kinematics import UnreachableError, image_to_robot
 from xyt_core.procedures import Cancelled, ProcedureError, UnidirectionalRig, measure_found
@@ -28,10 +29,12 @@ from xyt_core.session import (
 )
 from xyt_core.session_runs import (
     ClassicalRequest,
+    ReanchorRequest,
     ScaleRequest,
     SelfRequest,
     ValidateRequest,
     run_classical,
+    run_reanchor,
     run_scale,
     run_self,
     run_validate,
@@ -42,6 +45,7 @@ from xyt_interfaces.action import (
     ClassicalCalibrate,
     IdentifyDataset,
     MoveToolTip,
+    Reanchor,
     SelfCalibrate,
     Validate,
 )
@@ -57,6 +61,7 @@ _KEPT_FIELD = {
     "self": "poses_collected",
     "classical": "measurements_collected",
     "validate": None,
+    "reanchor": "poses",
 }
 
 
@@ -273,6 +278,74 @@ class CalibrationActions:
         goal_handle.succeed()
         return result
 
+    def _execute_reanchor(self, goal_handle: Any, result: Any, bag: Any) -> Any:
+        goal, feedback = goal_handle.request, Reanchor.Feedback(stage="servo")
+
+        def progress(e: ProgressEvent) -> None:
+            feedback.progress, feedback.pose = e.fraction, e.pose
+            goal_handle.publish_feedback(feedback)
+
+        request = ReanchorRequest(
+            int(goal.poses), goal.theta_start, goal.target_sigma,
+            (goal.target_u, goal.target_v) if goal.use_target else None, goal.apply,
+        )  # fmt: skip
+        self._reanchored(goal_handle, result, bag, request, progress, "reanchor")
+        goal_handle.succeed()
+        return result
+
+    def _reanchored(
+        self, goal_handle: Any, result: Any, bag: Any, request: Any, progress: Any, source: str
+    ) -> Any:
+        """Run a re-anchor, fill `result` (a Reanchor.Result), publish the drift estimate."""
+        out = self._run("reanchor", run_reanchor, request, goal_handle, result, bag, progress)
+        r = out.result
+        result.success = True
+        result.tool_drift_m, result.tool_drift_sigma_m = r.tool_drift_m, r.tool_drift_sigma_m
+        result.image_drift_px = r.image_drift_px
+        result.image_drift_sigma_px = r.image_drift_sigma_px
+        result.tip_shift_m, result.tip_shift_sigma_m = r.tip_shift_m, r.tip_shift_sigma_m
+        result.components = list(DRIFT_COMPONENTS)
+        result.offset = [float(v) for v in r.offset]
+        result.covariance = [float(v) for row in r.covariance for v in row]
+        result.poses, result.bench_s = r.n_poses, out.bench_s
+        result.residual_rms_px = r.residual_rms_px
+        result.calibration = self.outputs.calibration_msg(self.state.snapshot()[0])
+        result.dataset_path, result.message = out.dataset_path, out.message
+        self.outputs.publish_drift(
+            DriftObservation(out.t_s, tuple(float(v) for v in r.offset),
+                             tuple(tuple(float(v) for v in row) for row in r.covariance),
+                             out.temperature_k, source),
+            r,
+        )  # fmt: skip
+        return out
+
+    def _drift_check(self) -> None:
+        """Timer: a re-anchor (apply) every drift_check_period s while no sequence runs."""
+        period = float(self.p["drift_check_period"])
+        now = self.get_clock().now().nanoseconds * 1e-9
+        cal, _ = self.state.snapshot()
+        if period <= 0 or cal is None or not (cal.has_kinematics and cal.has_image):
+            return
+        last = getattr(self, "_last_drift_check", None)
+        if last is None or now < last:
+            self._last_drift_check = now  # the period counts from when the check is on
+            return
+        if now - last < period or self.state.busy is not None:
+            return
+        self._last_drift_check = now
+        result = Reanchor.Result()
+        try:
+            with self.state.running("drift check"):
+                self._reanchored(
+                    None, result, None, ReanchorRequest(apply=True), lambda _e: None, "check"
+                )
+            self.get_logger().info(f"drift check: {result.message}")
+        except Refused as exc:  # a sequence started meanwhile, or no calibration to check
+            self.get_logger().info(f"drift check skipped: {exc}")
+        except Exception as exc:  # noqa: BLE001 - a failed check is logged, the node goes on
+            self.driver.stop_stages()
+            self.get_logger().warning(f"drift check failed: {bounded(str(exc), MESSAGE_LIMIT)}")
+
     def _execute_identify_dataset(self, goal_handle: Any) -> Any:
         """IdentifyDataset: any size, feedback per DE generation, cancel stops the DE."""
         goal, result = goal_handle.request, IdentifyDataset.Result()
@@ -303,7 +376,7 @@ class CalibrationActions:
 
     def _execute_move_tool_tip(self, goal_handle: Any, result: Any, _bag: Any) -> Any:
         goal = goal_handle.request
-        cal, _ = self.state.snapshot()
+        cal, result.drift_compensated = self.state.compensated()  # drift model applied
         if cal is None or not cal.has_kinematics:
             raise Refused("no active calibration with kinematic parameters")
         if not all(math.isfinite(v) for v in (goal.a, goal.b, goal.theta)):

@@ -3,7 +3,11 @@
 Actions (feedback = progress; cancel stops the stages and keeps what was collected):
 ``/xyt_calibration/calibrate_scale`` (eq. 7), ``self_calibrate`` (II-B, visual servo),
 ``classical_calibrate`` (II-C), ``validate`` (ISO 9283, IV-B), ``move_tool_tip`` and
-``identify_dataset`` (a recorded dataset of any size; feedback per DE generation).
+``identify_dataset`` (a recorded dataset of any size; feedback per DE generation),
+``reanchor`` (issue 11: a few poses re-estimate the drift against the active calibration;
+with apply the drift model stored in the calibration gains it, and forward/inverse
+kinematics, MoveToolTip and validation apply its current estimate at the bench
+temperature of ``temperature_topic``; ``drift_check_period`` re-anchors periodically).
 Services: ``identify``, ``get_calibration``, ``load_calibration``,
 ``save_calibration``, ``forward_kinematics``, ``inverse_kinematics``
 (`calibration_services`). Topics: `calibration_outputs`.
@@ -21,6 +25,7 @@ sphere out of view, vision silent, driver abort). Parameters: `calibration_param
 
 from __future__ import annotations
 
+import math
 import sys
 from typing import Any
 
@@ -30,6 +35,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from sensor_msgs.msg import Temperature
 from xyt_common.guard import guard_cancel, guard_execute, guard_goal, guard_service
 from xyt_common.rclpy_fixes import SideNode
 from xyt_core.calibration_store import CalibrationFileError, CalibrationStore
@@ -43,6 +49,7 @@ from xyt_interfaces.action import (
     ClassicalCalibrate,
     IdentifyDataset,
     MoveToolTip,
+    Reanchor,
     SelfCalibrate,
     Validate,
 )
@@ -93,9 +100,15 @@ class CalibrationNode(CalibrationActions, CalibrationServices, Node):
             create=True,
         )
         known = lambda: self.driver.known_limits  # noqa: E731 - asked when used
+        self._temperature_k = math.nan  # [K] the bench's, for the drift model
+        if self.p["temperature_topic"]:
+            self.side.node.create_subscription(
+                Temperature, self.p["temperature_topic"], self._on_temperature, 10
+            )
         self.state = CalibrationState(
-            CalibrationStore(self.roots.roots["store"]), self._on_activated, known
-        )
+            CalibrationStore(self.roots.roots["store"]), self._on_activated, known,
+            conditions=lambda: (self.get_clock().now().nanoseconds * 1e-9, self._temperature_k),
+        )  # fmt: skip
         self.outputs = Outputs(self, self.side.node, self.state, self.inputs, self.p, known)
         self.runner = IdentificationRunner()
         self._load_stored()
@@ -103,6 +116,7 @@ class CalibrationNode(CalibrationActions, CalibrationServices, Node):
         self.create_timer(
             1.0, lambda: self.outputs.publish_diagnostics(NODE_NAME), callback_group=self.group
         )
+        self.create_timer(1.0, self._drift_check, callback_group=self.group)
         # the driver's soft limits for the URDF, asked once the driver is there
         self._limits_timer = self.create_timer(
             1.0,
@@ -126,6 +140,7 @@ class CalibrationNode(CalibrationActions, CalibrationServices, Node):
         except CalibrationFileError as exc:  # not physical, not YAML, ...: not made active
             self.get_logger().error(f"stored calibration not made active: {exc}")
         self.outputs.publish_calibration()
+        self.outputs.publish_drift_history()
 
     def _serve(self) -> None:
         for action_type, name, execute in (
@@ -134,6 +149,7 @@ class CalibrationNode(CalibrationActions, CalibrationServices, Node):
             (ClassicalCalibrate, "classical_calibrate", self._execute_classical),
             (Validate, "validate", self._execute_validate),
             (MoveToolTip, "move_tool_tip", self._execute_move_tool_tip),
+            (Reanchor, "reanchor", self._execute_reanchor),
         ):
             ActionServer(
                 self,
@@ -180,6 +196,11 @@ class CalibrationNode(CalibrationActions, CalibrationServices, Node):
             if "publish_markers" in values:
                 self.outputs.switch_markers(bool(values["publish_markers"]))
         return SetParametersResult(successful=True)
+
+    def _on_temperature(self, msg: Temperature) -> None:
+        """The bench temperature (sensor_msgs/Temperature is in degC) in K."""
+        if math.isfinite(msg.temperature):
+            self._temperature_k = float(msg.temperature) + 273.15
 
     def _on_activated(self, cal: Any, path: str) -> None:
         self.outputs.publish_calibration()

@@ -6,7 +6,8 @@ markers and diagnostics; `Outputs` is also the sessions' `SessionEvents`.
 ``/robot_description`` (the stage's URDF with the active calibration's geometry,
 std_msgs/String, latched, as robot_state_publisher reads it; `xyt_core.urdf`),
 ``/xyt_calibration/markers`` (visualization_msgs/MarkerArray in ``base_link``, m;
-built only while someone subscribes; `xyt_calibration.markers`), ``/diagnostics``.
+built only while someone subscribes; `xyt_calibration.markers`), ``/diagnostics``,
+``/xyt_calibration/drift`` (xyt_interfaces/DriftEstimate per re-anchor, the history latched).
 """
 
 from __future__ import annotations
@@ -26,11 +27,12 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 from xyt_common.calibration_msg import calibration_to_msg
 from xyt_core.calibration_store import Calibration
+from xyt_core.drift import DRIFT_COMPONENTS
 from xyt_core.kinematics import CameraParameters, JointLimits, image_to_robot, tool_tip_position
 from xyt_core.session import CalibrationState, SessionEvents, camera_of, kinematics_of
 from xyt_core.urdf import DRIVER_LIMITS, calibration_urdf
 from xyt_interfaces.msg import Calibration as CalibrationMsg
-from xyt_interfaces.msg import Measurement
+from xyt_interfaces.msg import DriftEstimate, Measurement
 
 from xyt_calibration.calibration_io import Inputs
 from xyt_calibration.markers import MarkerState, to_marker_array, validation_points_in_base
@@ -39,6 +41,10 @@ NS = "/xyt_calibration"
 MARKER_PERIOD_S = 0.5  # [s, wall] markers are rebuilt at most this often, for a subscriber
 LATCHED = QoSProfile(
     depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE
+)
+#: /xyt_calibration/drift: the drift history, latched (a late subscriber gets the last 100)
+DRIFT_HISTORY = QoSProfile(
+    depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE
 )
 
 
@@ -62,6 +68,7 @@ class Outputs(SessionEvents):
         self.calibration_pub = node.create_publisher(CalibrationMsg, f"{NS}/calibration", LATCHED)
         self.diag_pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.description_pub = node.create_publisher(String, "/robot_description", LATCHED)
+        self.drift_pub = node.create_publisher(DriftEstimate, f"{NS}/drift", DRIFT_HISTORY)
         self._description_lock = threading.Lock()
         self._description = ""  # the URDF last published
         self.markers = MarkerState()
@@ -80,8 +87,34 @@ class Outputs(SessionEvents):
     def publish_calibration(self) -> None:
         """The active calibration (latched), and its URDF if that changed."""
         cal, _ = self.state.snapshot()
-        self.calibration_pub.publish(calibration_to_msg(cal, self.now()))
+        self.calibration_pub.publish(self.calibration_msg(cal))
         self.publish_robot_description()
+
+    def publish_drift_history(self) -> None:
+        """Every re-anchor of the active calibration's drift model on /xyt_calibration/drift."""
+        cal, _ = self.state.snapshot()
+        if cal is not None and cal.drift_model:
+            for obs in self.state.drift_model(cal).observations:
+                self.publish_drift(obs)
+
+    def publish_drift(self, obs: Any, result: Any = None) -> None:
+        """One drift estimate (`drift.DriftObservation`; the `ReanchorResult` when fresh)."""
+        msg = DriftEstimate()
+        msg.header.stamp = Time(nanoseconds=int(obs.t_s * 1e9)).to_msg()
+        msg.source = obs.source
+        msg.components = list(DRIFT_COMPONENTS)
+        msg.offset = [float(v) for v in obs.offset]
+        msg.covariance = [float(v) for row in obs.covariance for v in row]
+        cov = np.asarray(obs.covariance, dtype=float)
+        d = np.asarray(obs.offset[:2], dtype=float)
+        msg.tool_drift_m = float(np.hypot(*d))
+        unit = d / msg.tool_drift_m if msg.tool_drift_m > 0 else np.array([1.0, 0.0])
+        msg.tool_drift_sigma_m = float(np.sqrt(unit @ cov[:2, :2] @ unit))
+        msg.image_drift_px = float(np.hypot(*obs.offset[2:]))
+        msg.tip_shift_m = result.tip_shift_m if result is not None else math.nan
+        msg.tip_shift_sigma_m = result.tip_shift_sigma_m if result is not None else math.nan
+        msg.temperature_k = float(obs.temperature_k)
+        self.drift_pub.publish(msg)
 
     def publish_robot_description(self) -> None:
         """Publish the URDF of the active calibration on /robot_description (if it changed)."""
@@ -211,5 +244,8 @@ class Outputs(SessionEvents):
         self.diag_pub.publish(msg)
 
     def calibration_msg(self, cal: Calibration | None) -> CalibrationMsg:
-        """`cal` as a message stamped now."""
-        return calibration_to_msg(cal, self.now())
+        """`cal` as a message stamped now (with the drift model's current estimate if it is the
+        active calibration)."""
+        active, _ = self.state.snapshot()
+        drift = self.state.drift_estimate() if cal is not None and cal is active else None
+        return calibration_to_msg(cal, self.now(), drift)

@@ -65,9 +65,23 @@ PARAMETERS: dict[str, tuple[Any, str, float | None]] = {
         "publish /xyt_calibration/markers (built only while someone subscribes)",
         None,
     ),
+    "temperature_topic": (
+        "/xyt/sim/temperature",
+        "sensor_msgs/Temperature [degC] of the bench for the drift model ('' = none)",
+        None,
+    ),
+    "drift_check_period": (
+        0.0,
+        "[s, node clock] re-anchor (apply) this often while no sequence runs; 0 = off",
+        0.0,
+    ),
 }
 #: the data folders are fixed at start: a request cannot move the roots
 PATH_PARAMS = ("store_dir", "data_dir", "report_dir")
+#: parameters read once at start besides the paths
+FIXED_PARAMS = (*PATH_PARAMS, "temperature_topic")
+#: string parameters that may be empty
+MAY_BE_EMPTY = ("temperature_topic",)
 #: the data roots (name -> path parameter): every file a request names must lie in one
 DATA_ROOTS = {"store": "store_dir", "sessions": "data_dir", "reports": "report_dir"}
 #: parameters that are fractions, with their upper bound
@@ -96,7 +110,7 @@ def _problem(name: str, value: Any) -> str:
         ok = isinstance(value, bool)
         return "" if ok else f"parameter '{name}' must be true or false, got {value!r}"
     if isinstance(default, str):
-        ok = isinstance(value, str) and bool(value.strip())
+        ok = isinstance(value, str) and (bool(value.strip()) or name in MAY_BE_EMPTY)
         return "" if ok else f"parameter '{name}' must be a non-empty path, got {value!r}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return f"parameter '{name}' must be a number, got {value!r}"
@@ -112,7 +126,7 @@ def _problem(name: str, value: Any) -> str:
 def declare_parameters(node: Any) -> dict[str, Any]:
     """Declare the schema on `node`; the values, or ValueError naming every bad one."""
     for name, (default, text, _minimum) in PARAMETERS.items():
-        fixed = name in PATH_PARAMS
+        fixed = name in FIXED_PARAMS
         node.declare_parameter(
             name,
             default,

@@ -164,7 +164,7 @@ class CalibrationServices:
     def _on_forward_kinematics(
         self, request: ForwardKinematics.Request, response: ForwardKinematics.Response
     ) -> Any:
-        cal, _ = self.state.snapshot()
+        cal, response.drift_compensated = self.state.compensated()  # drift model applied
         response.robot_x = response.robot_y = response.u = response.v = math.nan
         if cal is None or not cal.has_kinematics:
             response.success = False
@@ -188,7 +188,7 @@ class CalibrationServices:
     def _on_inverse_kinematics(
         self, request: InverseKinematics.Request, response: InverseKinematics.Response
     ) -> Any:
-        cal, _ = self.state.snapshot()
+        cal, response.drift_compensated = self.state.compensated()  # drift model applied
         response.x = response.y = math.nan
         response.theta = request.theta
         if cal is None or not cal.has_kinematics:

@@ -34,6 +34,7 @@ ACTIONS = {
     "classical": ("ClassicalCalibrate", "classical_calibrate"),
     "validate": ("Validate", "validate"),
     "move": ("MoveToolTip", "move_tool_tip"),
+    "reanchor": ("Reanchor", "reanchor"),
 }
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_CANCELLED = 0, 1, 2, 130
 

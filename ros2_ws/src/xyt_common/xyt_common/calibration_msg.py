@@ -25,8 +25,11 @@ def _iso(stamp_ns: int) -> str:
     return datetime.fromtimestamp(stamp_ns / 1e9, UTC).isoformat(timespec="microseconds")
 
 
-def calibration_to_msg(cal: Calibration | None, stamp: Any = None) -> Any:
-    """The xyt_interfaces/Calibration message of a calibration record (SI as stored)."""
+def calibration_to_msg(cal: Calibration | None, stamp: Any = None, drift: Any = None) -> Any:
+    """The xyt_interfaces/Calibration message of a calibration record (SI as stored).
+
+    drift: the drift model's current estimate (offset (4,), covariance (4, 4)), or None;
+    the message's drift fields hold it with the number of re-anchors of the model."""
     from xyt_interfaces.msg import Calibration as CalibrationMsg
 
     msg = CalibrationMsg()
@@ -49,6 +52,14 @@ def calibration_to_msg(cal: Calibration | None, stamp: Any = None) -> Any:
     msg.measurement_count = int(cal.measurement_count)
     msg.identifiability = cal.identifiability
     msg.dataset_path = cal.dataset_path
+    if cal.drift_model:
+        from xyt_core.drift import DRIFT_COMPONENTS
+
+        msg.drift_components = list(DRIFT_COMPONENTS)
+        msg.drift_observations = len(cal.drift_model.get("observations") or [])
+        if drift is not None:
+            msg.drift_offset = [float(v) for v in drift[0]]
+            msg.drift_covariance = [float(v) for row in drift[1] for v in row]
     return msg
 
 

@@ -189,8 +189,9 @@ class ThermalBudget(_Group):
     room_amplitude_k: float = _term(0.5, "condition")
     # ... over a day. The phase is drawn from the seed.
     room_period_s: float = _term(86400.0, "geometry", positive=True)
-    # Time since power-on at simulated time 0 (start a session warm).
-    start_s: float = _term(0.0, "geometry")
+    # Time since power-on at simulated time 0 (start a session warm; negative: power-on
+    # that much later, the bench staying as at power-on until then, e.g. a warm-up step).
+    start_s: float = _term(0.0, "geometry", signed=True)
     # Drift of the tool tip relative to the rotary axis per kelvin (direction drawn from
     # the seed): expansion of the holder arm, α_Al = 23e-6 /K (handbook value for
     # aluminium alloys) × ~20 mm arm = 0.46 µm/K.

@@ -1,0 +1,149 @@
+"""Re-anchoring on the simulated graph: identify, then a 1 K warm-up of the simulated bench
+(its own thermal model moves the tool and the camera), MoveToolTip shows the error, a
+Reanchor (apply) brings it back; refusal without a calibration; FK applies the drift.
+
+The simulator's budget is the ideal one with a delayed warm-up: ΔT = 0 until STEP_AT_S
+simulated seconds after sim_stage started, then +1 K with a 15 s time constant. The test
+checks that the calibration ended before the step (from the simulator's temperature)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
+
+import rclpy  # noqa: E402
+from action_msgs.msg import GoalStatus  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import Temperature  # noqa: E402
+from xyt_calibration.self_calib import CalibrationClient  # noqa: E402
+from xyt_calibration.sim_graph import SimGraph  # noqa: E402
+from xyt_common.rclpy_fixes import Spinner  # noqa: E402
+from xyt_interfaces.msg import DriftEstimate  # noqa: E402
+from xyt_interfaces.srv import ForwardKinematics  # noqa: E402
+from xyt_testing.ros import RosHarness  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+TIME_SCALE = 10.0
+STEP_AT_S = 500.0  # [s, simulated] after sim_stage started
+REF_C = 20.0  # [degC] the budget's reference temperature
+BUDGET = f"""base: ideal
+thermal:
+  warmup_k: 1.0
+  warmup_time_constant_s: 15.0
+  start_s: {-STEP_AT_S}
+  room_amplitude_k: 0.0
+  tool_drift_m_per_k: 0.46e-6
+  tool_rotation_rad_per_k: 5.0e-6
+  tool_expansion_per_k: 23.0e-6
+  camera_drift_m_per_k: 1.0e-6
+"""
+TARGET = (520.0, 400.0)
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    work = tmp_path_factory.mktemp("reanchor")
+    budget = work / "delayed_warmup.yaml"
+    budget.write_text(BUDGET)
+    params = {
+        "calibration_node": {
+            "store_dir": str(work / "calibration"),
+            "data_dir": str(work / "sessions"),
+            "report_dir": str(work / "reports"),
+            "record_sessions": False,
+            "publish_markers": False,
+        },
+    }
+    own = not rclpy.ok()
+    if own:
+        rclpy.init()
+    graph = SimGraph(time_scale=TIME_SCALE, params=params, log_dir=work / "logs",
+                     error_budget=budget)  # fmt: skip
+    ros = spinner = client_node = None
+    try:
+        graph.start()
+        graph.wait_ready(timeout=120.0)
+        ros = RosHarness("reanchor_test", use_sim_time=True)
+        temps = ros.collect(Temperature, "/xyt/sim/temperature", 10)
+        client_node = Node("reanchor_test_client", context=ros.context)
+        spinner = Spinner(client_node)
+        yield ros, CalibrationClient(client_node), temps, graph
+    finally:
+        if spinner is not None:
+            spinner.stop()
+            client_node.destroy_node()
+        if ros is not None:
+            ros.close()
+        graph.stop()
+        if own and rclpy.ok():
+            rclpy.shutdown()
+
+
+def run(client, kind, timeout=300.0, **fields):
+    return client.run(kind, client.goal(kind, **fields), None, timeout)
+
+
+def image_error(result) -> np.ndarray:
+    """Measured minus target [px] of a MoveToolTip in the image frame."""
+    return np.array([result.u - TARGET[0], result.v - TARGET[1]])
+
+
+def test_reanchor_after_a_1_kelvin_warm_up_restores_move_tool_tip(sim):
+    ros, client, temps, graph = sim
+    status, result = run(client, "reanchor")
+    assert status == GoalStatus.STATUS_ABORTED and result.message.startswith("refused: ")
+    assert "calibration" in result.message, result.message
+
+    status, result = run(client, "scale", repetitions=1, apply=True)
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    status, result = run(client, "classical", measurements=40, seed=3, apply=True)
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    scale = result.calibration.scale
+    status, cold = run(client, "move", frame="image", a=TARGET[0], b=TARGET[1], measure=True)
+    assert status == GoalStatus.STATUS_SUCCEEDED, cold.message
+    assert temps and temps[-1].temperature == pytest.approx(REF_C, abs=1e-6), (
+        "the calibration outlasted the cold phase: raise STEP_AT_S"
+    )
+    assert not cold.drift_compensated
+
+    ros.wait_for_message(Temperature, "/xyt/sim/temperature",
+                         lambda m: m.temperature > REF_C + 0.995, timeout=180.0)  # fmt: skip
+    status, warm = run(client, "move", frame="image", a=TARGET[0], b=TARGET[1], measure=True)
+    assert status == GoalStatus.STATUS_SUCCEEDED, warm.message
+    drifted = np.hypot(*(image_error(warm) - image_error(cold))) * scale
+    assert drifted > 0.5e-6, drifted  # 1 K moves the tool tip by about a micrometre
+
+    status, re = run(client, "reanchor", apply=True)
+    assert status == GoalStatus.STATUS_SUCCEEDED, re.message
+    assert 3 <= re.poses <= 6 and 0 < re.bench_s < 20.0, re.message
+    assert re.calibration.drift_observations == 1 and len(re.calibration.drift_offset) == 4
+    assert re.tool_drift_m == pytest.approx(0.46e-6, abs=4 * re.tool_drift_sigma_m + 0.1e-6)
+
+    status, after = run(client, "move", frame="image", a=TARGET[0], b=TARGET[1], measure=True)
+    assert status == GoalStatus.STATUS_SUCCEEDED, after.message
+    assert after.drift_compensated
+    # The error is back to the cold one within 3 predicted sigma of the re-anchor's tip shift
+    # (at theta 0, its theta_start) plus two frames' centroid noise (ideal budget: < 0.05 px).
+    back = np.hypot(*(image_error(after) - image_error(cold))) * scale
+    assert back <= 3 * re.tip_shift_sigma_m + 2 * 0.05 * scale, (back, re.tip_shift_sigma_m)
+    assert back < drifted / 3
+
+    # the history topic and the services apply the model
+    drift = ros.wait_for_message(
+        DriftEstimate, "/xyt_calibration/drift", lambda m: m.source == "reanchor",
+        qos=QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                       reliability=ReliabilityPolicy.RELIABLE),
+    )  # fmt: skip
+    assert list(drift.offset) == pytest.approx(list(re.offset))
+    assert drift.temperature_k == pytest.approx(REF_C + 273.15 + 1.0, abs=0.01)
+    fk = ros.call(ForwardKinematics, "/xyt_calibration/forward_kinematics",
+                  ForwardKinematics.Request(x=after.x, y=after.y, theta=0.0))  # fmt: skip
+    assert fk.success and fk.drift_compensated
+    assert (fk.u, fk.v) == pytest.approx(TARGET, abs=0.3)  # at the joints reached
+    assert math.isfinite(re.residual_rms_px)
