@@ -20,6 +20,13 @@ sqrt(σ_self² + σ_classical²). Extra keys (`time_scale`, `quick`, `steps`, `t
 `calibrations`, `thermal`) help the reading, the issue's keys are the contract.
 
     python benchmarks/accuracy.py [--error-budget bench] [--budget-seed 1] [--quick]
+
+`"drift"` (issue 11, `drift_figures`): a second graph on the same budget with the warm-up
+moved after the calibration (a delayed power-on: ΔT = 0, then +1 K with a 60 s time
+constant, room cycle off): scale, classical calibration (apply), ISO 9283 of the classical
+model cold, then after ΔT ≈ 1 K (``after_K``, from the simulator's temperature) plain
+(``plain_AP_um``) and after one Reanchor with apply (``reanchored_AP_um``, its
+``reanchor_bench_s`` simulated seconds and poses).
 """
 
 from __future__ import annotations
@@ -85,6 +92,95 @@ def sigma_difference(a: object, b: object, name: str) -> float:
     if name == "tau":
         diff = math.remainder(diff, 2 * math.pi)
     return float(diff / math.hypot(sa, sb)) if math.hypot(sa, sb) > 0 else math.nan
+
+
+#: [s, simulated] the warm-up starts this long after sim_stage (quick, full): after the
+#: calibration and the cold validation
+DRIFT_STEP_AT_S = (900.0, 2400.0)
+
+
+def drift_figures(args: argparse.Namespace) -> dict[str, float]:
+    """Re-anchor after a 1 K warm-up that follows the calibration (see the docstring)."""
+    import os
+    import time
+
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Temperature
+    from xyt_calibration.self_calib import CalibrationClient, sim_params
+    from xyt_calibration.sim_graph import SimGraph
+    from xyt_common.rclpy_fixes import Spinner
+
+    nan = math.nan
+    step_at = DRIFT_STEP_AT_S[0 if args.quick else 1]
+    out = {"after_K": nan, "cold_AP_um": nan, "plain_AP_um": nan, "reanchored_AP_um": nan,
+           "reanchor_bench_s": nan, "reanchor_poses": 0}  # fmt: skip
+    work = Path(tempfile.mkdtemp(prefix="xyt-bench-drift-"))
+    budget = work / "warmup_after_calibration.yaml"
+    base = (
+        args.error_budget
+        if args.error_budget in ("ideal", "bench")
+        else str(Path(args.error_budget).resolve())
+    )
+    budget.write_text(
+        f"base: {base}\nthermal:\n  warmup_k: 1.0\n  warmup_time_constant_s: 60.0\n"
+        f"  start_s: {-step_at}\n  room_amplitude_k: 0.0\n"
+    )
+    own = not rclpy.ok()
+    if own:
+        rclpy.init()
+    graph = SimGraph(time_scale=args.time_scale, params=sim_params(work), log_dir=work / "logs",
+                     error_budget=budget, budget_seed=args.budget_seed)  # fmt: skip
+    node = spinner = None
+    temps: list[float] = []
+    try:
+        graph.start()
+        graph.wait_ready(timeout=120.0)
+        node = Node(f"xyt_bench_drift_{os.getpid()}",
+                    parameter_overrides=[Parameter("use_sim_time", value=True)])  # fmt: skip
+        node.create_subscription(Temperature, "/xyt/sim/temperature",
+                                 lambda m: temps.append(m.temperature), 10)  # fmt: skip
+        spinner = Spinner(node)
+        client = CalibrationClient(node)
+
+        def run(kind: str, **fields: object) -> object:
+            status, result = client.run(kind, client.goal(kind, **fields), None, 3600.0)
+            if status != 4:  # GoalStatus.STATUS_SUCCEEDED
+                raise RuntimeError(f"{kind}: {result.message}")
+            return result
+
+        cycles = 5 if args.quick else 30
+        run("scale", repetitions=5, apply=True)
+        run("classical", measurements=300 if args.quick else 1081, apply=True)
+        cold_t = temps[-1] if temps else nan
+        out["cold_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
+        deadline = time.monotonic() + 2 * (step_at + 600.0) / args.time_scale
+        while not (temps and temps[-1] - cold_t >= 0.99) and time.monotonic() < deadline:
+            time.sleep(0.5)  # a benchmark: waits for the simulated warm-up to end
+        out["after_K"] = (temps[-1] - cold_t) if temps else nan
+        out["plain_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
+        re = run("reanchor", apply=True)
+        out["reanchor_bench_s"], out["reanchor_poses"] = re.bench_s, int(re.poses)
+        out["reanchor_tip_shift_um"] = re.tip_shift_m * 1e6
+        out["reanchor_tip_sigma_um"] = re.tip_shift_sigma_m * 1e6
+        out["reanchored_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
+        print(
+            f"drift: dT {out['after_K']:+.3f} K after the calibration: AP cold "
+            f"{out['cold_AP_um']:.3f} um, plain {out['plain_AP_um']:.3f} um, re-anchored "
+            f"{out['reanchored_AP_um']:.3f} um ({re.poses} poses, {re.bench_s:.1f} s bench)"
+        )
+    except Exception as exc:  # noqa: BLE001 - the benchmark reports the other figures
+        print(f"drift: failed: {exc}")
+    finally:
+        if spinner is not None:
+            spinner.stop()
+        if node is not None:
+            node.destroy_node()
+        graph.stop()
+        if own and rclpy.ok():
+            rclpy.shutdown()
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -177,6 +273,7 @@ def main(argv: list[str] | None = None) -> int:
         calibrations=calibrations,
         thermal=thermal,
     )
+    out["drift"] = drift_figures(args)
     # the issue's keys first and last line: the machine-readable result
     print(json.dumps(out, allow_nan=True))
     return 0 if len(steps) == 5 and all(s.ok for s in steps.values()) else 1
