@@ -2,9 +2,9 @@
 (its own thermal model moves the tool and the camera), MoveToolTip shows the error, a
 Reanchor (apply) brings it back; refusal without a calibration; FK applies the drift.
 
-The simulator's budget is the ideal one with a delayed warm-up: ΔT = 0 until STEP_AT_S
-simulated seconds after sim_stage started, then +1 K with a 15 s time constant. The test
-checks that the calibration ended before the step (from the simulator's temperature)."""
+The simulator's budget is the ideal one with a warm-up that waits (start_s far negative:
+ΔT = 0) until the test sets sim_stage's `warmup_now`; then +1 K with a 15 s time constant
+(the simulator's thermal model moves the tool and the camera; truth from xyt_sim)."""
 
 from __future__ import annotations
 
@@ -17,6 +17,9 @@ pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts
 
 import rclpy  # noqa: E402
 from action_msgs.msg import GoalStatus  # noqa: E402
+from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
+from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Temperature  # noqa: E402
@@ -30,13 +33,12 @@ from xyt_testing.ros import RosHarness  # noqa: E402
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 TIME_SCALE = 10.0
-STEP_AT_S = 500.0  # [s, simulated] after sim_stage started
 REF_C = 20.0  # [degC] the budget's reference temperature
-BUDGET = f"""base: ideal
+BUDGET = """base: ideal
 thermal:
   warmup_k: 1.0
   warmup_time_constant_s: 15.0
-  start_s: {-STEP_AT_S}
+  start_s: -1.0e6
   room_amplitude_k: 0.0
   tool_drift_m_per_k: 0.46e-6
   tool_rotation_rad_per_k: 5.0e-6
@@ -107,13 +109,18 @@ def test_reanchor_after_a_1_kelvin_warm_up_restores_move_tool_tip(sim):
     scale = result.calibration.scale
     status, cold = run(client, "move", frame="image", a=TARGET[0], b=TARGET[1], measure=True)
     assert status == GoalStatus.STATUS_SUCCEEDED, cold.message
-    assert temps and temps[-1].temperature == pytest.approx(REF_C, abs=1e-6), (
-        "the calibration outlasted the cold phase: raise STEP_AT_S"
-    )
+    assert temps and temps[-1].temperature == pytest.approx(REF_C, abs=1e-6)
     assert not cold.drift_compensated
 
+    warm_up = ParameterMsg(
+        name="warmup_now", value=ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=True)
+    )
+    response = ros.call(SetParameters, "/sim_stage/set_parameters",
+                        SetParameters.Request(parameters=[warm_up]))  # fmt: skip
+    assert response.results[0].successful, response.results[0].reason
+
     ros.wait_for_message(Temperature, "/xyt/sim/temperature",
-                         lambda m: m.temperature > REF_C + 0.995, timeout=180.0)  # fmt: skip
+                         lambda m: m.temperature > REF_C + 0.995, timeout=120.0)  # fmt: skip
     status, warm = run(client, "move", frame="image", a=TARGET[0], b=TARGET[1], measure=True)
     assert status == GoalStatus.STATUS_SUCCEEDED, warm.message
     drifted = np.hypot(*(image_error(warm) - image_error(cold))) * scale
@@ -121,7 +128,7 @@ def test_reanchor_after_a_1_kelvin_warm_up_restores_move_tool_tip(sim):
 
     status, re = run(client, "reanchor", apply=True)
     assert status == GoalStatus.STATUS_SUCCEEDED, re.message
-    assert 3 <= re.poses <= 6 and 0 < re.bench_s < 20.0, re.message
+    assert 3 <= re.poses <= 6 and re.bench_s > 0, re.message  # (bench time: benchmarks)
     assert re.calibration.drift_observations == 1 and len(re.calibration.drift_offset) == 4
     assert re.tool_drift_m == pytest.approx(0.46e-6, abs=4 * re.tool_drift_sigma_m + 0.1e-6)
 

@@ -62,8 +62,12 @@ PARAMETERS: dict[str, tuple[object, str]] = {
     "default_timeout": (0.0, "[s] move timeout when the goal gives none; 0 = from distance"),
     "fault_abort_next_move": (False, "fault injection: abort the next move (runtime settable)"),
     "fault_stuck_axis": ("", "fault injection: 'x', 'y' or 'theta' never reaches target"),
+    "warmup_now": (
+        False,
+        "set true: the thermal warm-up starts now (time since power-on + start_s = 0; runtime)",
+    ),
 }
-RUNTIME = {"fault_abort_next_move", "fault_stuck_axis", "drift_x", "drift_y"}
+RUNTIME = {"fault_abort_next_move", "fault_stuck_axis", "drift_x", "drift_y", "warmup_now"}
 
 
 def validate(p: dict[str, object]) -> None:

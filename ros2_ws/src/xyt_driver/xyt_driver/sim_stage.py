@@ -196,6 +196,12 @@ class SimStage(Node):
                 elif param.name == "fault_stuck_axis":
                     for axis in AXES:
                         self.stage.set_stuck(axis, axis == param.value)
+                elif param.name == "warmup_now" and param.value:
+                    # the warm-up starts now: the thermal model's time since power-on
+                    # (t - origin + start_s) is 0 now, so a budget with a large negative
+                    # start_s stays cold until this; sim_camera follows power_on_time_s
+                    self.stage.time_origin_s = self.now_s() + self.budget.thermal.start_s
+                    self._origin_pending = False
                 elif param.name in ("drift_x", "drift_y"):
                     self.stage.noise = dataclasses.replace(
                         self.stage.noise,
