@@ -21,12 +21,14 @@ sqrt(σ_self² + σ_classical²). Extra keys (`time_scale`, `quick`, `steps`, `t
 
     python benchmarks/accuracy.py [--error-budget bench] [--budget-seed 1] [--quick]
 
-`"drift"` (issue 11, `drift_figures`): a second graph on the same budget with the warm-up
-moved after the calibration (a delayed power-on: ΔT = 0, then +1 K with a 60 s time
-constant, room cycle off): scale, classical calibration (apply), ISO 9283 of the classical
-model cold, then after ΔT ≈ 1 K (``after_K``, from the simulator's temperature) plain
-(``plain_AP_um``) and after one Reanchor with apply (``reanchored_AP_um``, its
-``reanchor_bench_s`` simulated seconds and poses).
+`"drift"` (issue 11, `drift_figures`): a second graph on the same budget whose warm-up
+waits (ΔT = 0) until sim_stage's `warmup_now` is set after the calibration, then +1 K with
+a 60 s time constant (room cycle off): scale, classical calibration (apply), ISO 9283 of
+the classical model cold, then after ΔT ≈ 1 K (``after_K``, from the simulator's
+temperature) plain (``plain_AP_um``) and after one Reanchor with apply
+(``reanchored_AP_um``; ``reanchor_bench_s``: the bench time model's seconds of its poses,
+``bench_time.BenchTiming``; ``reanchor_sim_s``: simulated seconds it took, which on a
+loaded machine include the processes' latency).
 """
 
 from __future__ import annotations
@@ -94,9 +96,13 @@ def sigma_difference(a: object, b: object, name: str) -> float:
     return float(diff / math.hypot(sa, sb)) if math.hypot(sa, sb) > 0 else math.nan
 
 
-#: [s, simulated] the warm-up starts this long after sim_stage (quick, full): after the
-#: calibration and the cold validation
-DRIFT_STEP_AT_S = (900.0, 2400.0)
+def reanchor_bench_s(result: object) -> float:
+    """Bench seconds (bench_time.BenchTiming) of a Reanchor result's poses, from its dataset."""
+    from xyt_core.bench_time import BenchTiming
+    from xyt_core.dataset import read_dataset
+
+    data = read_dataset(result.dataset_path)
+    return float(BenchTiming().sequence_s(data.x, data.y, data.theta, 1))
 
 
 def drift_figures(args: argparse.Namespace) -> dict[str, float]:
@@ -113,7 +119,6 @@ def drift_figures(args: argparse.Namespace) -> dict[str, float]:
     from xyt_common.rclpy_fixes import Spinner
 
     nan = math.nan
-    step_at = DRIFT_STEP_AT_S[0 if args.quick else 1]
     out = {"after_K": nan, "cold_AP_um": nan, "plain_AP_um": nan, "reanchored_AP_um": nan,
            "reanchor_bench_s": nan, "reanchor_poses": 0}  # fmt: skip
     work = Path(tempfile.mkdtemp(prefix="xyt-bench-drift-"))
@@ -125,7 +130,7 @@ def drift_figures(args: argparse.Namespace) -> dict[str, float]:
     )
     budget.write_text(
         f"base: {base}\nthermal:\n  warmup_k: 1.0\n  warmup_time_constant_s: 60.0\n"
-        f"  start_s: {-step_at}\n  room_amplitude_k: 0.0\n"
+        "  start_s: -1.0e6\n  room_amplitude_k: 0.0\n"
     )
     own = not rclpy.ok()
     if own:
@@ -155,13 +160,25 @@ def drift_figures(args: argparse.Namespace) -> dict[str, float]:
         run("classical", measurements=300 if args.quick else 1081, apply=True)
         cold_t = temps[-1] if temps else nan
         out["cold_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
-        deadline = time.monotonic() + 2 * (step_at + 600.0) / args.time_scale
+        from rcl_interfaces.msg import Parameter as ParameterMsg
+        from rcl_interfaces.msg import ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+        from xyt_common.requests import wait_future
+
+        setter = node.create_client(SetParameters, "/sim_stage/set_parameters")
+        if not setter.wait_for_service(timeout_sec=30.0):
+            raise RuntimeError("sim_stage's set_parameters service is not there")
+        value = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=True)
+        request = SetParameters.Request(parameters=[ParameterMsg(name="warmup_now", value=value)])
+        wait_future(setter.call_async(request), 30.0, "warmup_now")
+        deadline = time.monotonic() + 2 * 600.0 / args.time_scale + 60.0
         while not (temps and temps[-1] - cold_t >= 0.99) and time.monotonic() < deadline:
             time.sleep(0.5)  # a benchmark: waits for the simulated warm-up to end
         out["after_K"] = (temps[-1] - cold_t) if temps else nan
         out["plain_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
         re = run("reanchor", apply=True)
-        out["reanchor_bench_s"], out["reanchor_poses"] = re.bench_s, int(re.poses)
+        out["reanchor_sim_s"], out["reanchor_poses"] = re.bench_s, int(re.poses)
+        out["reanchor_bench_s"] = reanchor_bench_s(re)
         out["reanchor_tip_shift_um"] = re.tip_shift_m * 1e6
         out["reanchor_tip_sigma_um"] = re.tip_shift_sigma_m * 1e6
         out["reanchored_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
