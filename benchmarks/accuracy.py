@@ -185,7 +185,8 @@ def drift_figures(args: argparse.Namespace) -> dict[str, float]:
         print(
             f"drift: dT {out['after_K']:+.3f} K after the calibration: AP cold "
             f"{out['cold_AP_um']:.3f} um, plain {out['plain_AP_um']:.3f} um, re-anchored "
-            f"{out['reanchored_AP_um']:.3f} um ({re.poses} poses, {re.bench_s:.1f} s bench)"
+            f"{out['reanchored_AP_um']:.3f} um ({re.poses} poses, "
+            f"{out['reanchor_bench_s']:.1f} s bench, {re.bench_s:.1f} s simulated)"
         )
     except Exception as exc:  # noqa: BLE001 - the benchmark reports the other figures
         print(f"drift: failed: {exc}")
