@@ -48,7 +48,7 @@ from xyt_interfaces.action import (
 from xyt_interfaces.msg import Iso9283Point
 
 from xyt_calibration.calibration_io import RosRig
-from xyt_calibration.calibration_services import tool_tip_joints
+from xyt_calibration.calibration_services import fill_covariances, repeatability, tool_tip_joints
 from xyt_calibration.dataset_identify import IdentifyRequest, identify_dataset
 
 #: the result field that holds what a failed run of each action kept
@@ -265,8 +265,9 @@ class CalibrationActions:
         )
         out = self._run("validate", run_validate, request, goal_handle, result, bag, progress)
         result.frame, summary = out.frame, out.summary
-        for p in summary.iso.points:
-            result.points.append(_iso_point(p, summary.to_m))
+        for i, p in enumerate(summary.iso.points):
+            sigma = summary.predicted_sigma_m[i] if summary.predicted_sigma_m else math.nan
+            result.points.append(_iso_point(p, summary.to_m, sigma))
         result.ap_max_m, result.rp_max_m = summary.ap_max_m, summary.rp_max_m
         result.dataset_path, result.report_path = out.dataset_path, out.report_path
         result.message = out.message
@@ -313,7 +314,10 @@ class CalibrationActions:
         if goal.frame == "image" and not cal.has_image:
             raise Refused("the active calibration does not relate robot and image frames")
         try:
-            x, y = tool_tip_joints(cal, goal.frame, goal.a, goal.b, goal.theta, self.driver.limits)
+            x, y, pred = tool_tip_joints(
+                cal, goal.frame, goal.a, goal.b, goal.theta, self.driver.limits,
+                repeatability(self.p),
+            )  # fmt: skip
         except UnreachableError as exc:
             raise ProcedureError(f"target unreachable: {exc}") from exc
         feedback = MoveToolTip.Feedback(stage="move")
@@ -322,12 +326,15 @@ class CalibrationActions:
         joints = UnidirectionalRig(rig, self.p["approach_margin"]).move(x, y, goal.theta)
         result.x, result.y, result.theta = joints.x, joints.y, joints.theta
         result.u = result.v = result.error_m = math.nan
+        fill_covariances(result, pred)
         if goal.measure:
             feedback.stage = "measure"
             goal_handle.publish_feedback(feedback)
             self._measure_tool_tip(rig, cal, goal, result)
-        result.message = f"tool tip moved to ({goal.a:.6g}, {goal.b:.6g}) {goal.frame} frame" + (
-            f", measured error {result.error_m * 1e6:.3f} um" if goal.measure else ""
+        result.message = (
+            f"tool tip moved to ({goal.a:.6g}, {goal.b:.6g}) {goal.frame} frame"
+            + (f", measured error {result.error_m * 1e6:.3f} um" if goal.measure else "")
+            + (" (extended model)" if pred.extended else "")
         )
         goal_handle.succeed()
         return result
@@ -344,8 +351,10 @@ class CalibrationActions:
             result.error_m = math.hypot(p[0] - goal.a, p[1] - goal.b)
 
 
-def _iso_point(p: Any, to_m: Callable[[float], float]) -> Iso9283Point:
-    """One ISO 9283 test point (`iso9283.PointResult`) as a message."""
+def _iso_point(
+    p: Any, to_m: Callable[[float], float], predicted_sigma_m: float = math.nan
+) -> Iso9283Point:
+    """One ISO 9283 test point (`iso9283.PointResult`) as a message, with its predicted σ [m]."""
     msg = Iso9283Point()
     msg.target_a, msg.target_b = float(p.commanded[0]), float(p.commanded[1])
     msg.barycentre_a, msg.barycentre_b = float(p.barycentre[0]), float(p.barycentre[1])
@@ -353,4 +362,5 @@ def _iso_point(p: Any, to_m: Callable[[float], float]) -> Iso9283Point:
     msg.attained_b = [float(v) for v in p.attained[:, 1]]
     msg.ap, msg.rp = float(p.ap), float(p.rp)
     msg.ap_m, msg.rp_m = to_m(p.ap), to_m(p.rp)
+    msg.predicted_sigma_m = float(predicted_sigma_m)
     return msg

@@ -65,11 +65,25 @@ PARAMETERS: dict[str, tuple[Any, str, float | None]] = {
         "publish /xyt_calibration/markers (built only while someone subscribes)",
         None,
     ),
+    "error_model": (
+        "plain",
+        "'plain' or 'extended': after a classical calibration also select the extended error "
+        "model (xyt_core.extended_model) and use it in IK, FK, MoveToolTip and Validate",
+        None,
+    ),
+    "repeatability_linear": (
+        0.1e-6,
+        "[m] 1 sigma end-of-move scatter of X, Y, in the predicted covariances",
+        0.0,
+    ),
+    "repeatability_rotary": (2e-6, "[rad] the same of Theta", 0.0),
 }
 #: the data folders are fixed at start: a request cannot move the roots
 PATH_PARAMS = ("store_dir", "data_dir", "report_dir")
 #: the data roots (name -> path parameter): every file a request names must lie in one
 DATA_ROOTS = {"store": "store_dir", "sessions": "data_dir", "reports": "report_dir"}
+#: string parameters with a fixed set of values
+CHOICES = {"error_model": ("plain", "extended")}
 #: parameters that are fractions, with their upper bound
 MAXIMA = {"servo_gain": 1.0, "max_failed_fraction": 1.0}
 
@@ -95,6 +109,9 @@ def _problem(name: str, value: Any) -> str:
     if isinstance(default, bool):
         ok = isinstance(value, bool)
         return "" if ok else f"parameter '{name}' must be true or false, got {value!r}"
+    if name in CHOICES:
+        ok = value in CHOICES[name]
+        return "" if ok else f"parameter '{name}' must be one of {CHOICES[name]}, got {value!r}"
     if isinstance(default, str):
         ok = isinstance(value, str) and bool(value.strip())
         return "" if ok else f"parameter '{name}' must be a non-empty path, got {value!r}"

@@ -22,15 +22,8 @@ from xyt_core.calibration_store import (
 )
 from xyt_core.data_roots import DataPathError
 from xyt_core.errors import bounded, bounded_path
-from xyt_core.kinematics import (
-    JointLimits,
-    UnreachableError,
-    joints_for_image_point,
-    joints_for_tool_tip,
-    robot_to_image,
-    tool_tip_position,
-)
-from xyt_core.session import camera_of, kinematics_of
+from xyt_core.kinematics import JointLimits, UnreachableError
+from xyt_core.uncertainty import Repeatability, ToolTipPrediction, predict_joints, predict_tool_tip
 from xyt_interfaces.srv import (
     ForwardKinematics,
     GetCalibration,
@@ -61,6 +54,11 @@ def out_of_range(**values: float) -> str:
     return ""
 
 
+def repeatability(p: dict[str, Any]) -> Repeatability:
+    """The positioning repeatability of the node's parameters (predicted covariances)."""
+    return Repeatability(p["repeatability_linear"], p["repeatability_rotary"])
+
+
 def tool_tip_joints(
     cal: Calibration,
     frame: str,
@@ -68,19 +66,22 @@ def tool_tip_joints(
     b: float,
     theta: float,
     limits: Callable[[], JointLimits | None],
-) -> tuple[float, float]:
-    """X, Y [m] that put the tool tip at (a, b) in `frame` ("robot" m, "image" px).
+    rep: Repeatability | None = None,
+) -> tuple[float, float, ToolTipPrediction]:
+    """X, Y [m] that put the tool tip at (a, b) in `frame` ("robot" m, "image" px), and the
+    predicted tool tip there with its covariances (``uncertainty.predict_joints``).
 
-    Inverse kinematics of eq. 1 (robot frame) or of eqs. 1 and 8 (image frame), within
-    the joint limits `limits()` asks the driver for; UnreachableError says why not.
+    Inverse kinematics of eq. 1 (robot frame) or of eqs. 1 and 8 (image frame), through the
+    calibration's extended model when it has one, within the joint limits `limits()` asks
+    the driver for; UnreachableError says why not.
     """
-    if frame == FRAME_ROBOT:
-        return joints_for_tool_tip((a, b), theta, kinematics_of(cal), limits())
-    if frame == FRAME_IMAGE:
-        if not cal.has_image:
-            raise UnreachableError("the active calibration has no image relation")
-        return joints_for_image_point((a, b), theta, kinematics_of(cal), camera_of(cal), limits())
-    raise UnreachableError(f"frame must be 'robot' or 'image', got {bounded(repr(frame), 40)}")
+    return predict_joints(cal, frame, a, b, theta, limits(), rep)
+
+
+def fill_covariances(response: Any, prediction: ToolTipPrediction) -> None:
+    """robot_covariance [m²], image_covariance [px²] (row-major) of a response or result."""
+    response.robot_covariance = [float(v) for v in prediction.robot_covariance.ravel()]
+    response.image_covariance = [float(v) for v in prediction.image_covariance.ravel()]
 
 
 class CalibrationServices:
@@ -175,14 +176,17 @@ class CalibrationServices:
             response.success = False
             response.message = problem
             return response
-        p = tool_tip_position(request.x, request.y, request.theta, kinematics_of(cal))
+        pred = predict_tool_tip(cal, request.x, request.y, request.theta, repeatability(self.p))
+        p = pred.robot
         response.success = bool(np.all(np.isfinite(p)))
         response.robot_x, response.robot_y = float(p[0]), float(p[1])
         response.has_image = cal.has_image
         if cal.has_image:
-            w = robot_to_image(p, camera_of(cal))
-            response.u, response.v = float(w[0]), float(w[1])
+            response.u, response.v = float(pred.image[0]), float(pred.image[1])
+        fill_covariances(response, pred)
         response.message = "ok" if response.success else "joints must be finite"
+        if pred.extended:
+            response.message += " (extended model)"
         return response
 
     def _on_inverse_kinematics(
@@ -203,14 +207,16 @@ class CalibrationServices:
                 problem = problem or out_of_range(a=request.a, b=request.b)
             if problem:
                 raise UnreachableError(problem)
-            x, y = tool_tip_joints(
-                cal, request.frame, request.a, request.b, request.theta, self.driver.limits
-            )
+            x, y, pred = tool_tip_joints(
+                cal, request.frame, request.a, request.b, request.theta, self.driver.limits,
+                repeatability(self.p),
+            )  # fmt: skip
         except UnreachableError as exc:
             response.success = False
             response.message = bounded(str(exc))
             return response
         response.success = True
         response.x, response.y = float(x), float(y)
-        response.message = "ok"
+        fill_covariances(response, pred)
+        response.message = "ok (extended model)" if pred.extended else "ok"
         return response

@@ -2,7 +2,10 @@
 
 `calibration_from_msg` reads attributes only, so it takes an rclpy message and
 a message decoded from a bag by rosbags alike, and it needs no ROS to import;
-`calibration_to_msg` imports the message class when called.
+`calibration_to_msg` imports the message class when called. The extended model rides in
+the appended model_version / term_* fields (older clients ignore them); a record read back
+from a message is the plain calibration (the full section, with its covariance and model
+selection, is in the calibration YAML).
 """
 
 from __future__ import annotations
@@ -49,7 +52,38 @@ def calibration_to_msg(cal: Calibration | None, stamp: Any = None) -> Any:
     msg.measurement_count = int(cal.measurement_count)
     msg.identifiability = cal.identifiability
     msg.dataset_path = cal.dataset_path
+    _extended_to_msg(cal, msg)
     return msg
+
+
+def extended_terms(cal: Calibration) -> tuple[str, list[str], list[float], list[float]]:
+    """(model_version, term_names, term_values, term_std_dev) of the extended model, empty for
+    a plain calibration: the joint fit's base ("base.gamma", ...), the normalisation
+    ("reference.x_ref", ..., σ 0) and each kept term's coefficients ("lens_k1.k1", ...)."""
+    model = cal.extended() if cal.extended_model is not None else None
+    if model is None:
+        return "", [], [], []
+    std = dict(zip(model.names, model.std_dev, strict=True))
+    names, values, sigmas = [], [], []
+    for name, value in zip(model.names[:6], model.base, strict=True):
+        names.append(f"base.{name}")
+        values.append(float(value))
+        sigmas.append(float(std[name]))
+    for key, value in model.reference.__dict__.items():
+        names.append(f"reference.{key}")
+        values.append(float(value))
+        sigmas.append(0.0)
+    for name, value in zip(model.names[6:], model.coefficients, strict=True):
+        names.append(name)
+        values.append(float(value))
+        sigmas.append(float(std[name]))
+    return model.version, names, values, sigmas
+
+
+def _extended_to_msg(cal: Calibration, msg: Any) -> None:
+    version, names, values, sigmas = extended_terms(cal)
+    msg.model_version = version
+    msg.term_names, msg.term_values, msg.term_std_dev = names, values, sigmas
 
 
 def calibration_from_msg(

@@ -606,8 +606,12 @@ def validation_joints(
     params: KinematicParameters,
     camera: CameraParameters | None,
     limits: JointLimits | None,
+    model: Any = None,
 ) -> list[tuple[float, float]]:
-    """Joints (X, Y) of every test point by inverse kinematics; Unreachable names the point."""
+    """Joints (X, Y) of every test point by inverse kinematics; Unreachable names the point.
+
+    model: an ``extended_model.ExtendedModel`` to invert instead of eqs. 1 and 8 (compensated).
+    """
     joints = []
     for i, (a, b) in enumerate(plan.points):
         label = (
@@ -616,7 +620,12 @@ def validation_joints(
             else f"P{i + 1} ({a:.1f}, {b:.1f}) px"
         )
         try:
-            if plan.frame == "robot":
+            if model is not None:
+                robot = plan.frame == "robot"
+                inverse = model.joints_for_tool_tip if robot else model.joints_for_image_point
+                xs, ys = inverse((a, b), plan.theta)
+                x, y = float(xs[0]), float(ys[0])
+            elif plan.frame == "robot":
                 x, y = joints_for_tool_tip((a, b), plan.theta, params)
             else:
                 if camera is None:
@@ -640,13 +649,17 @@ def collect_validation(
     *,
     limits: JointLimits | None = None,
     progress: Progress = _no_progress,
+    model: Any = None,
 ) -> ValidationCollection:
     """ISO 9283 cycles: each point approached from the same direction, attained pose measured.
 
     `camera` relates the image to the plan's frame: for a robot-frame plan the
-    attained image positions are converted with it (eq. 8 inverse).
+    attained image positions are converted with it (eq. 8 inverse). `model`: an extended
+    model whose inverse kinematics place the test points (``validation_joints``).
     """
-    joints = validation_joints(plan, params, camera if plan.frame == "image" else None, limits)
+    joints = validation_joints(
+        plan, params, camera if plan.frame == "image" else None, limits, model
+    )
     out = ValidationCollection(
         attained=[[] for _ in plan.points], pixels=[[] for _ in plan.points], joints=joints
     )

@@ -139,6 +139,10 @@ class ValidationSummary:
     iso: Iso9283Summary
     scale: float  # [m/px]
     dataset_path: str = ""
+    #: predicted radial σ of the tool tip per test point [m] (``uncertainty.predict_tool_tip``)
+    predicted_sigma_m: tuple[float, ...] = ()
+    #: how the model was compensated ("" = the plain model), e.g. the extended terms used
+    compensated: str = ""
 
     def to_m(self, value: float) -> float:
         """A length in the frame's unit, in metres."""
@@ -296,13 +300,24 @@ class RunReport:
             if result.frame == "image":
                 row.insert(4, f"{p.ap:.3f}")
                 row.append(f"{p.rp:.3f}")
+            if result.predicted_sigma_m:
+                row.append(_fmt(result.predicted_sigma_m[i], 1e6, 3))
             rows.append(row)
         components = "APx, APy [µm]" if result.frame == "robot" else "APu, APv [µm]"
         header = ["point", "target", "cycles", "AP [µm]", components, "RP [µm]"]
         if result.frame == "image":
             header.insert(4, "AP [px]")
             header.append("RP [px]")
+        if result.predicted_sigma_m:
+            header.append("predicted σ [µm]")
         body = _markdown_table(header, rows)
+        if result.compensated:
+            body += f"\n\nCompensated: {result.compensated}."
+        if result.predicted_sigma_m:
+            body += (
+                "\n\nPredicted σ: radial 1σ of the tool tip at each point from the parameter "
+                "covariance and the positioning repeatability (not the centroid noise)."
+            )
         body += (
             f"\n\nLargest over the points: **AP = {result.ap_max_m * 1e6:.3f} µm, "
             f"RP = {result.rp_max_m * 1e6:.3f} µm** "
@@ -315,6 +330,34 @@ class RunReport:
             f"ISO 9283 validation of the {result.model} model ({result.frame} frame)", body, order
         )
         return png
+
+    def add_extended_model(self, model: Any) -> None:
+        """Which extended terms were kept and why (``extended_model.TermReport``), with values."""
+        rows = []
+        for r in model.reports:
+            values = ""
+            if r.kept:
+                v, sd = model.term(r.name)
+                values = ", ".join(f"{a:.4g} ± {b:.2g}" for a, b in zip(v, sd, strict=True))
+            rows.append(["kept" if r.kept else "dropped", r.name, values, r.reason])
+        body = _markdown_table(["verdict", "term", "values ± σ (SI)", "why"], rows)
+        sel = model.selection
+        body += (
+            f"\n\nModel {model.version}; selection by held-out cross-validation "
+            f"({sel.get('folds', '?')}, z ≥ {sel.get('z_min', math.nan):g}) and BIC: held-out "
+            f"RMS {_fmt(sel.get('cv_rms_plain_px', math.nan), 1.0, 4)} px (plain) -> "
+            f"{_fmt(sel.get('cv_rms_px', math.nan), 1.0, 4)} px; residual RMS "
+            f"{_fmt(model.residual_rms_px, 1.0, 4)} px."
+        )
+        lut = sel.get("lut")
+        if isinstance(lut, dict):
+            body += (
+                f" Residual look-up table ({lut.get('space')}): "
+                f"{'kept' if lut.get('kept') else 'dropped'} (held-out "
+                f"{_fmt(lut.get('cv_rms_without_px', math.nan), 1.0, 4)} -> "
+                f"{_fmt(lut.get('cv_rms_px', math.nan), 1.0, 4)} px)."
+            )
+        self._sections["extended"] = _Section("Extended error model (issue 11)", body, 2)
 
     def add_note(self, key: str, title: str, text: str, order: int = 9) -> None:
         """A free section (e.g. the robot frame location, or why a step failed)."""

@@ -160,6 +160,7 @@ class CalibrationState:
         self.active_path = ""
         self.latest: dict[str, Calibration] = {}
         self.scale_jacobian: np.ndarray | None = None  # [px/m] from the last scale path
+        self.scale_sigma: tuple[float, float] | None = None  # (λ, its σ) [m/px], last scale path
         self.busy: str | None = None  # the sequence running, if any
         self._busy_lock = threading.Lock()
 
@@ -323,6 +324,9 @@ class SessionSettings:
     validation_approach: float = 30e-6
     classical_centre_x: float = 300e-6
     classical_centre_y: float = 210e-6
+    error_model: str = "plain"  # "plain" or "extended" (issue 11: extended_model)
+    repeatability_linear: float = 0.1e-6  # [m] 1σ end-of-move scatter of X, Y
+    repeatability_rotary: float = 2e-6  # [rad] of Θ
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> SessionSettings:

@@ -9,6 +9,7 @@ classical calibration (II-C), ISO 9283 validation (IV-B).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -16,6 +17,16 @@ from typing import Any
 import numpy as np
 
 from xyt_core.calibration_store import Calibration
+from xyt_core.extended_model import (
+    DEFAULT_TERMS,
+    ROBOT_TERMS,
+    ClassicalData,
+    ExtendedModel,
+    ExtendedModelError,
+    TermReport,
+    distinct_thetas,
+    select_model,
+)
 from xyt_core.identification import identify_classical, identify_self_calibration
 from xyt_core.iso9283 import iso9283_summary
 from xyt_core.kinematics import (
@@ -68,6 +79,12 @@ from xyt_core.synthetic import (
     IMAGE_CENTRE_PX,
     SELF_CALIBRATION_POSES,
     SELF_CALIBRATION_STEP_RAD,
+)
+from xyt_core.uncertainty import (
+    Repeatability,
+    predict_tool_tip,
+    scale_sigma,
+    with_scale_uncertainty,
 )
 
 __all__ = [
@@ -146,6 +163,7 @@ def run_scale(session: CalibrationSession, req: ScaleRequest) -> ScaleOutcome:
     jac = jacobian_from_increments(np.array(got.joints), np.array(got.pixels))
     with session.state.lock:
         session.state.scale_jacobian = jac
+        session.state.scale_sigma = (scale.scale, scale_sigma(scale))
     zeta = zeta_from_jacobian(jac)
     report = session.report("scale")
     report.add_dataset(session.dataset_path)
@@ -155,7 +173,8 @@ def run_scale(session: CalibrationSession, req: ScaleRequest) -> ScaleOutcome:
         base, _ = session.state.snapshot()
         base = base or Calibration(method="none")
         extra = {**base.extra, **CalibrationNotes(x_axis_zeta=zeta).extra(),
-                 "scale_dataset": session.dataset_path, "scale_std": scale.scale_std}  # fmt: skip
+                 "scale_dataset": session.dataset_path, "scale_std": scale.scale_std,
+                 "scale_sigma": scale_sigma(scale)}  # fmt: skip
         session.activate(base.with_updates(scale=scale.scale, extra=extra))
     message = (
         f"lambda = {scale.scale * 1e6:.5f} um/px (X {scale.scale_x * 1e6:.5f}, "
@@ -369,11 +388,71 @@ def run_classical(session: CalibrationSession, req: ClassicalRequest) -> Calibra
         seed=int(req.seed),
     )  # fmt: skip
     cal = Calibration.from_identification(ident, dataset_path=session.dataset_path)
+    cal, extended = classical_model(session, cal, arrays)
     report = session.report("classical")
     report.add_dataset(session.dataset_path)
     report.add_calibration(cal, *arrays)
+    if extended is not None:
+        report.add_extended_model(extended)
     report.write_summary()
     return _finish(session, cal, req.apply, len(got), report, "measurements")
+
+
+#: distinct Θ values below which the rotary terms are not tried (no held-out redundancy)
+MIN_THETAS_ROTARY = 8
+
+
+def classical_model(
+    session: CalibrationSession, cal: Calibration, arrays: list[np.ndarray]
+) -> tuple[Calibration, ExtendedModel | None]:
+    """λ's σ in the classical covariance (``uncertainty.with_scale_uncertainty``) and, with
+    settings.error_model "extended", the extended model selected on the same measurements
+    (``extended_model.select_model``) in the calibration's extended_model section."""
+    x, y, theta, u, v = arrays
+    base, _ = session.state.snapshot()
+    with session.state.lock:
+        last = session.state.scale_sigma
+    sigma = _scale_sigma_of(base, cal.scale)
+    if not math.isfinite(sigma) and last is not None and last[0] == cal.scale:
+        sigma = last[1]
+    cal = with_scale_uncertainty(cal, x, y, theta, sigma)
+    if session.settings.error_model != "extended":
+        return cal, None
+    values = [cal.gamma, cal.length, cal.tau, cal.zeta, cal.u0, cal.v0]
+    n_theta = distinct_thetas(theta)
+    candidates, skipped = DEFAULT_TERMS, ()
+    if n_theta < MIN_THETAS_ROTARY:
+        # The paper's squares: as many Θ offsets as the rotary harmonics, L, τ and w0 have
+        # unknowns, so held-out Θ cannot judge them: not tried, and folds are random.
+        candidates = tuple(t for t in DEFAULT_TERMS if t not in ("rotary_1", "rotary_2"))
+        why = (
+            f"not tried: {n_theta} distinct Theta values cannot separate the rotary harmonics "
+            f"from L, tau and w0 (needs >= {MIN_THETAS_ROTARY}; "
+            "extended_model.classical_extended_trajectory)"
+        )
+        skipped = tuple(
+            TermReport(t, False, why, math.nan, math.nan, math.nan)
+            for t in ("rotary_1", "rotary_2")
+        )
+    try:
+        model = select_model(
+            ClassicalData(x, y, theta, u, v, cal.scale), values, candidates,
+            by_theta=None if not skipped else False,
+        )  # fmt: skip
+    except ExtendedModelError as exc:  # e.g. too few measurements: the plain model stays
+        return cal.with_updates(extra={**cal.extra, "extended_model_error": str(exc)[:200]}), None
+    model = dataclasses.replace(model, reports=skipped + model.reports)
+    return cal.with_updates(extended_model=model.to_dict()), model
+
+
+def _scale_sigma_of(cal: Calibration | None, scale: float) -> float:
+    """σ of λ [m/px] known for the active calibration's λ (scale path, or identified)."""
+    if cal is None or not math.isclose(cal.scale, scale, rel_tol=1e-12):
+        return math.nan
+    if "scale" in cal.parameter_names:
+        return cal.sigma("scale")
+    value = cal.extra.get("scale_sigma")
+    return float(value) if isinstance(value, int | float) else math.nan
 
 
 # -- ISO 9283 validation (IV-B) -----------------------------------------------------------------
@@ -431,9 +510,10 @@ def run_validate(session: CalibrationSession, req: ValidateRequest) -> Validatio
     if not math.isfinite(scale):
         raise Refused("lambda is unknown: run CalibrateScale first")
     limits = session.limits()
+    extended, compensated = _validation_model(session, cal)
     try:
         validation_joints(plan, kinematics_of(cal), camera_of(cal) if model == "classical"
-                          else None, limits)  # fmt: skip
+                          else None, limits, extended)  # fmt: skip
     except Unreachable as exc:
         raise ProcedureError(str(exc)) from exc
     recorder = session.open_dataset({"model": model, "frame": plan.frame, "cycles": plan.cycles})
@@ -451,23 +531,72 @@ def run_validate(session: CalibrationSession, req: ValidateRequest) -> Validatio
         ))  # fmt: skip
 
     got = collect_validation(
-        session.rig, plan, kinematics_of(cal), camera, recorder, limits=limits, progress=progress
-    )
+        session.rig, plan, kinematics_of(cal), camera, recorder, limits=limits,
+        progress=progress, model=extended,
+    )  # fmt: skip
     session.collected = recorder.count
     session.close_dataset()
     iso = iso9283_summary(np.array(plan.points), [np.array(a) for a in got.attained])
-    summary = ValidationSummary(model, plan.frame, iso, scale, session.dataset_path)
+    predicted = predicted_sigmas(cal, plan.frame, got.joints, plan.theta, scale, session.settings)
+    summary = ValidationSummary(
+        model, plan.frame, iso, scale, session.dataset_path, predicted, compensated
+    )
     session.events.validated(iso.points, plan.frame, camera)
     report.add_dataset(session.dataset_path)
     report.add_validation(summary)
     report.write_summary()
     message = (
-        f"{model} model, {len(plan.points)} points x {plan.cycles} cycles: "
+        f"{model} model{' (compensated)' if compensated else ''}, "
+        f"{len(plan.points)} points x {plan.cycles} cycles: "
         f"AP max {summary.ap_max_m * 1e6:.3f} um, RP max {summary.rp_max_m * 1e6:.3f} um"
     )
     return ValidationOutcome(
         summary, plan.frame, plan.cycles, session.dataset_path, str(report.path), message
     )
+
+
+def _validation_model(
+    session: CalibrationSession, cal: Calibration
+) -> tuple[ExtendedModel | None, str]:
+    """The extended model that places the test points, and how ("" = plain).
+
+    A classical calibration with an extended_model section is validated through it. The
+    self model has no image terms and its data (one image point) cannot identify the
+    extended ones: with settings.error_model "extended" it takes the robot-frame terms of
+    the latest classical calibration's extended model about its own γ, L, τ
+    (``ExtendedModel.with_base``); the measurement through the located camera stays plain.
+    """
+    if cal.method == "classical":
+        ext = cal.extended()
+        return ext, (f"extended model, terms {list(ext.terms)}" if ext is not None else "")
+    if session.settings.error_model != "extended":
+        return None, ""
+    with session.state.lock:
+        classical = session.state.latest.get("classical")
+    ext = classical.extended() if classical is not None else None
+    if ext is None:
+        return None, ""
+    ext = ext.with_base(gamma=cal.gamma, length=cal.length, tau=cal.tau)
+    terms = [t for t in ext.terms if t in ROBOT_TERMS]
+    return ext, f"robot-frame terms {terms} of the classical extended model"
+
+
+def predicted_sigmas(
+    cal: Calibration,
+    frame: str,
+    joints: list[tuple[float, float]],
+    theta: float,
+    scale: float,
+    settings: Any,
+) -> tuple[float, ...]:
+    """Predicted radial σ [m] of the tool tip at each test point's joints (robot frame for a
+    robot-frame plan, image frame × λ otherwise), ``uncertainty.predict_tool_tip``."""
+    rep = Repeatability(settings.repeatability_linear, settings.repeatability_rotary)
+    out = []
+    for x, y in joints:
+        pred = predict_tool_tip(cal, x, y, theta, rep)
+        out.append(pred.robot_sigma_m if frame == "robot" else pred.image_sigma_px * scale)
+    return tuple(float(v) for v in out)
 
 
 def _locate_self_frame(

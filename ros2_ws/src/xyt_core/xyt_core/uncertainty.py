@@ -12,6 +12,10 @@ parts, each propagated linearly:
   the end-of-move scatter), times R/λ in the image;
 * a drift model's prediction covariance (``drift.DriftModel.predict``), when given.
 
+``predict_tool_tip`` / ``predict_joints`` do this for a stored ``Calibration`` (its
+extended model when it has one): forward and inverse kinematics with both covariances,
+the one function behind the node's FK, IK, MoveToolTip and the validation's predicted σ.
+
 The classical identification takes λ as exact; ``classical_covariance_with_scale`` adds
 λ's own uncertainty (σ_λ from eq. 7's increments) through the sensitivity of the
 estimate to λ, dθ̂/dλ = −(JᵀJ)⁻¹ Jᵀ ∂r/∂λ, giving the 7×7 covariance of
@@ -25,28 +29,40 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from xyt_core.calibration_store import Calibration
 from xyt_core.costs import classical_image_points, classical_jacobian
+from xyt_core.errors import bounded
 from xyt_core.extended_model import ExtendedModel
 from xyt_core.kinematics import (
     ArrayLike,
     CameraParameters,
+    JointLimits,
     KinematicParameters,
     ScaleFactor,
+    UnreachableError,
     image_rotation,
+    joints_for_image_point,
+    joints_for_tool_tip,
+    robot_to_image,
     tool_tip_joint_jacobian,
     tool_tip_parameter_jacobian,
+    tool_tip_position,
 )
 
 __all__ = [
     "Repeatability",
+    "ToolTipPrediction",
     "classical_covariance_with_scale",
     "extended_image_covariance",
     "extended_tool_tip_covariance",
     "image_point_covariance",
+    "predict_joints",
+    "predict_tool_tip",
     "radial_sigma",
     "repeatability_covariance",
     "scale_sigma",
     "tool_tip_covariance",
+    "with_scale_uncertainty",
 ]
 
 
@@ -235,3 +251,183 @@ def radial_sigma(covariance: np.ndarray) -> np.ndarray:
     """sqrt(trace Σ): the RMS distance of a 2-D error with covariance Σ (..., 2, 2)."""
     c = np.asarray(covariance, float)
     return np.sqrt(c[..., 0, 0] + c[..., 1, 1])
+
+
+# -- a stored calibration: position and covariance wherever a position is given -------------
+
+_PLAIN6 = ("gamma", "length", "tau", "zeta", "u0", "v0")
+_NAN22 = np.full((2, 2), math.nan)
+
+
+def with_scale_uncertainty(
+    cal: Calibration, x: ArrayLike, y: ArrayLike, theta: ArrayLike, scale_sigma_m_per_px: float
+) -> Calibration:
+    """A classical calibration whose σ and covariance include λ's own (λ appended last).
+
+    ``classical_covariance_with_scale`` on the calibration's measurements; parameter_names
+    become (γ, L, τ, ζ, u0, v0, λ). Unchanged when σ_λ is unknown or the calibration has no
+    finite 6×6 covariance.
+    """
+    if cal.method != "classical" or tuple(cal.parameter_names) != _PLAIN6:
+        return cal
+    cov6 = cal.covariance_matrix()
+    if not (math.isfinite(scale_sigma_m_per_px) and np.all(np.isfinite(cov6))):
+        return cal
+    values = np.array([getattr(cal, n) for n in _PLAIN6])
+    full = classical_covariance_with_scale(
+        values, cov6, x, y, theta, cal.scale, scale_sigma_m_per_px
+    )
+    full = 0.5 * (full + full.T)
+    return cal.with_updates(
+        parameter_names=_PLAIN6 + ("scale",),
+        std_dev=tuple(float(math.sqrt(max(v, 0.0))) for v in np.diag(full)),
+        covariance=tuple(tuple(float(v) for v in row) for row in full),
+    )
+
+
+@dataclass(frozen=True)
+class ToolTipPrediction:
+    """The tool tip at joints: robot frame [m], image [px] (NaN without an image relation),
+    their predicted 2×2 covariances [m²], [px²] (NaN when the calibration has none), and
+    whether the calibration's extended model (``extended_model``) was used."""
+
+    robot: np.ndarray
+    image: np.ndarray
+    robot_covariance: np.ndarray
+    image_covariance: np.ndarray
+    extended: bool
+
+    @property
+    def robot_sigma_m(self) -> float:
+        """Radial σ [m] of the robot-frame tool tip (``radial_sigma``)."""
+        return float(radial_sigma(self.robot_covariance))
+
+    @property
+    def image_sigma_px(self) -> float:
+        """Radial σ [px] of the image point."""
+        return float(radial_sigma(self.image_covariance))
+
+
+def _block(cal: Calibration, names: tuple[str, ...]) -> np.ndarray | None:
+    """The covariance of `names` from the calibration's, None if any is not identified."""
+    have = list(cal.parameter_names)
+    if not cal.covariance or any(n not in have for n in names):
+        return None
+    idx = [have.index(n) for n in names]
+    c = cal.covariance_matrix()[np.ix_(idx, idx)]
+    return c if np.all(np.isfinite(c)) else None
+
+
+def _image_block(cal: Calibration) -> np.ndarray | None:
+    """6×6 (or 7×7 with λ) of the image relation; a self model's camera counts as exact."""
+    with_scale = _block(cal, _PLAIN6 + ("scale",))
+    if with_scale is not None:
+        return with_scale
+    plain = _block(cal, _PLAIN6)
+    if plain is not None:
+        return plain
+    kin = _block(cal, ("gamma", "length", "tau"))
+    if kin is None:
+        return None
+    out = np.zeros((6, 6))
+    out[:3, :3] = kin
+    return out
+
+
+def _drift_parts(
+    theta: float, kin: KinematicParameters, cam: CameraParameters | None, drift_cov: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Robot [m²] and image [px²] covariance from a drift state's 4×4 covariance
+    (``drift.DRIFT_COMPONENTS``: the tool offset in the table frame, then δu0, δv0)."""
+    c = np.asarray(drift_cov, float)
+    if c.shape != (4, 4):
+        raise ValueError(f"drift covariance must be 4 x 4 (drift.DRIFT_COMPONENTS), got {c.shape}")
+    a = theta - kin.gamma
+    table = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    robot = table @ c[:2, :2] @ table.T
+    if cam is None:
+        return robot, _NAN22
+    jac = np.zeros((2, 4))
+    jac[:, :2] = image_rotation(float(cam.zeta)) @ table / cam.scale
+    jac[:, 2:] = np.eye(2)
+    return robot, jac @ c @ jac.T
+
+
+def predict_tool_tip(
+    cal: Calibration,
+    x: float,
+    y: float,
+    theta: float,
+    repeatability: Repeatability | None = None,
+    drift_cov: np.ndarray | None = None,
+) -> ToolTipPrediction:
+    """Forward kinematics of a calibration at joints with the predicted covariances.
+
+    Eq. 1 (robot frame) and eq. 8 (image), or the calibration's extended model when it has
+    one; covariances from its parameter covariance (λ's included when identified), the
+    positioning repeatability and, when given, a drift state's 4×4 covariance (drift_cov).
+    """
+    kin = KinematicParameters(cal.gamma, cal.length, cal.tau)
+    cam = CameraParameters(cal.scale, cal.zeta, cal.u0, cal.v0) if cal.has_image else None
+    ext = cal.extended() if cal.extended_model is not None else None
+    nan2 = np.full(2, math.nan)
+    if ext is not None:
+        p = ext.tool_tip(x, y, theta)[0]
+        w = ext.image_point(x, y, theta)[0]
+        rc = extended_tool_tip_covariance(ext, x, y, theta, repeatability)[0]
+        ic = extended_image_covariance(ext, x, y, theta, repeatability)[0]
+    else:
+        p = np.asarray(tool_tip_position(x, y, theta, kin), float)
+        w = np.asarray(robot_to_image(p, cam), float) if cam is not None else nan2
+        kin_cov, img_cov = _block(cal, ("gamma", "length", "tau")), _image_block(cal)
+        rc = ic = _NAN22
+        if kin_cov is not None:
+            rc = tool_tip_covariance(x, y, theta, kin, kin_cov, repeatability)[0]
+        if cam is not None and img_cov is not None:
+            ic = image_point_covariance(x, y, theta, kin, cam, img_cov, repeatability)[0]
+    if cam is None:
+        ic = _NAN22
+    if drift_cov is not None:
+        dr, di = _drift_parts(float(theta), kin, cam, drift_cov)
+        rc, ic = rc + dr, ic + di
+    return ToolTipPrediction(p, w, rc, ic, ext is not None)
+
+
+def predict_joints(
+    cal: Calibration,
+    frame: str,
+    a: float,
+    b: float,
+    theta: float,
+    limits: JointLimits | None = None,
+    repeatability: Repeatability | None = None,
+    drift_cov: np.ndarray | None = None,
+) -> tuple[float, float, ToolTipPrediction]:
+    """Inverse kinematics: X, Y [m] that put the tool tip at (a, b) in `frame` ("robot" m,
+    "image" px) for Θ, within `limits`, and the prediction there (``predict_tool_tip``).
+
+    Through the extended model when the calibration has one; UnreachableError says why not.
+    """
+    ext = cal.extended() if cal.extended_model is not None else None
+    kin = KinematicParameters(cal.gamma, cal.length, cal.tau)
+    if frame == "robot":
+        if ext is not None:
+            xs, ys = ext.joints_for_tool_tip((a, b), theta)
+        else:
+            xs, ys = joints_for_tool_tip((a, b), theta, kin, limits)
+    elif frame == "image":
+        if not cal.has_image:
+            raise UnreachableError("the active calibration has no image relation")
+        if ext is not None:
+            xs, ys = ext.joints_for_image_point((a, b), theta)
+        else:
+            cam = CameraParameters(cal.scale, cal.zeta, cal.u0, cal.v0)
+            xs, ys = joints_for_image_point((a, b), theta, kin, cam, limits)
+    else:
+        raise UnreachableError(f"frame must be 'robot' or 'image', got {bounded(repr(frame), 40)}")
+    x, y = float(np.ravel(xs)[0]), float(np.ravel(ys)[0])
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise UnreachableError("no finite joints put the tool tip there")
+    if limits is not None:
+        limits.check(x, y, theta)
+    return x, y, predict_tool_tip(cal, x, y, theta, repeatability, drift_cov)
