@@ -19,6 +19,19 @@ run (sum of the steps); self_vs_classical_sigma: (self − classical) of L and �
 sqrt(σ_self² + σ_classical²). Extra keys (`time_scale`, `quick`, `steps`, `truth`,
 `calibrations`, `thermal`) help the reading, the issue's keys are the contract.
 
+Issue 11 (`compensated`, `predicted_over_measured`): calibration_node runs with
+`error_model` "extended" for the classical calibration (the extended model is selected on
+its measurements), "plain" for the two plain validations, "extended" again for two more
+validations of the same test points: the classical model through its extended model, the
+self model with the extended model's robot-frame terms. predicted_over_measured: per
+model, the mean over the test points of the predicted radial σ (Iso9283Point
+.predicted_sigma_m, plus the centroid noise the measurement adds, CENTROID_SIGMA_PX) over
+the measured RMS distance attained − target over every cycle. The test points are the
+ISO 9283 plan's (Table IV), reached by inverse kinematics, none of them a pose any
+identification used: `test_point_distance_um` is, per model, the smallest joint-space
+distance from a test point's joints to any pose of the self-calibration or classical
+dataset at the same Θ.
+
     python benchmarks/accuracy.py [--error-budget bench] [--budget-seed 1] [--quick]
 """
 
@@ -35,6 +48,15 @@ from pathlib import Path
 from xyt_calibration.demo import DemoConfig, run_demo, summary_lines
 
 ERROR_TERMS_TOPIC = "/xyt/sim/ground_truth/errors"
+#: centroid noise of one measurement [px] (sim_camera's image noise, as in
+#: benchmarks/extended_model.py): the measured error has it, the tool tip's σ does not
+CENTROID_SIGMA_PX = 0.1
+#: calibration_node's error_model before each step (issue 11's compensated validations)
+ERROR_MODEL_BEFORE = {
+    "classical": "extended",
+    "validate-self": "plain",
+    "validate-self-compensated": "extended",
+}
 #: error terms shown per step (SI keys of xyt_sim.truth.ErrorState.as_dict)
 SHOWN = ("delta_t_k", "camera_drift_x_m", "camera_drift_y_m", "tool_drift_x_m", "tool_drift_y_m")
 
@@ -87,6 +109,119 @@ def sigma_difference(a: object, b: object, name: str) -> float:
     return float(diff / math.hypot(sa, sb)) if math.hypot(sa, sb) > 0 else math.nan
 
 
+class ErrorModelSwitch:
+    """Sets calibration_node's error_model parameter before the steps of ERROR_MODEL_BEFORE."""
+
+    def __init__(self) -> None:
+        self.client = None
+        self.log: list[str] = []
+
+    def attach(self, node: object) -> None:
+        from rcl_interfaces.srv import SetParameters
+
+        self.client = node.create_client(SetParameters, "/calibration_node/set_parameters")
+
+    def before(self, step: str) -> None:
+        value = ERROR_MODEL_BEFORE.get(step)
+        if value is None or self.client is None:
+            return
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+        from xyt_common.requests import call_service
+
+        request = SetParameters.Request()
+        request.parameters = [
+            Parameter(
+                name="error_model",
+                value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value),
+            )
+        ]
+        got = call_service(self.client, request, timeout=30.0, what="set_parameters",
+                           resend_after=5.0)  # fmt: skip
+        ok = bool(got.results) and got.results[0].successful
+        self.log.append(f"{step}: error_model = {value} ({'set' if ok else 'REFUSED'})")
+
+
+def _rms_error_m(result: object, metres_per_unit: float) -> float:
+    """RMS distance attained − target over every point and cycle [m]."""
+    err2 = [
+        (a - p.target_a) ** 2 + (b - p.target_b) ** 2
+        for p in result.points
+        for a, b in zip(p.attained_a, p.attained_b, strict=True)
+    ]
+    return math.sqrt(sum(err2) / len(err2)) * metres_per_unit if err2 else math.nan
+
+
+def _test_point_distance_um(steps: dict, name: str) -> float:
+    """Smallest joint-space distance [µm] from a test point's joints to an identification pose
+    at the same Θ (the self-calibration's and the classical datasets)."""
+    import numpy as np
+    from xyt_core.dataset import read_dataset
+
+    step = steps.get(name)
+    if step is None or not step.ok:
+        return math.nan
+    val = read_dataset(step.result.dataset_path)
+    val = val.select(val.sequence == "validate")
+    poses = []
+    for method in ("self", "classical"):
+        s = steps.get(method)
+        if s is not None and s.ok:
+            d = read_dataset(s.result.dataset_path)
+            d = d.select(d.sequence == method)
+            poses.append(np.column_stack([d.x, d.y, d.theta]))
+    if not poses or len(val.x) == 0:
+        return math.nan
+    ident = np.concatenate(poses)
+    best = math.inf
+    for x, y, t in zip(val.x, val.y, val.theta, strict=True):
+        same = np.abs(np.remainder(ident[:, 2] - t + math.pi, 2 * math.pi) - math.pi) < 1e-4
+        if same.any():
+            best = min(best, float(np.hypot(ident[same, 0] - x, ident[same, 1] - y).min()))
+    return best * 1e6
+
+
+def compensated_figures(steps: dict, out: dict) -> None:
+    """Issue 11: `compensated` AP/RP and `predicted_over_measured` per model (module doc)."""
+    out["compensated"], out["predicted_over_measured"] = {}, {}
+    out["test_point_distance_um"], out["extended_terms"] = {}, []
+    classical = steps.get("classical")
+    lam = classical.result.calibration.scale if classical is not None and classical.ok else 0.0
+    if lam:
+        out["extended_terms"] = sorted(
+            {n.split(".")[0] for n in classical.result.calibration.term_names if "." in n}
+            - {"base", "reference"}
+        )
+    print("\nCompensated validation (issue 11; the same test points, extended model):")
+    for model in ("self", "classical"):
+        step = steps.get(f"validate-{model}-compensated")
+        ok = step is not None and step.ok
+        out["compensated"][model] = {
+            "AP_um": step.result.ap_max_m * 1e6 if ok else math.nan,
+            "RP_um": step.result.rp_max_m * 1e6 if ok else math.nan,
+        }
+        out["test_point_distance_um"][model] = _test_point_distance_um(steps, f"validate-{model}")
+        ratio = math.nan
+        if ok:
+            per_unit = 1.0 if step.result.frame == "robot" else lam
+            noise = CENTROID_SIGMA_PX * lam  # [m] per image axis
+            predicted = [
+                math.sqrt(p.predicted_sigma_m**2 + 2 * noise**2) for p in step.result.points
+            ]
+            ratio = (sum(predicted) / len(predicted)) / _rms_error_m(step.result, per_unit)
+            print(
+                f"  {model:<9} AP {out['compensated'][model]['AP_um']:.3f} um, RP "
+                f"{out['compensated'][model]['RP_um']:.3f} um; predicted sigma per point "
+                + ", ".join(f"{p.predicted_sigma_m * 1e6:.3f}" for p in step.result.points)
+                + f" um; predicted/measured {ratio:.2f}; nearest identification pose "
+                f"{out['test_point_distance_um'][model]:.1f} um"
+            )
+        else:
+            print(f"  {model:<9} not run")
+        out["predicted_over_measured"][model] = ratio
+    print(f"  extended terms kept: {out['extended_terms']}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--error-budget", default="ideal", metavar="NAME|FILE")
@@ -95,21 +230,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="24 poses, 300 measurements, 5 cycles")
     parser.add_argument("--workdir", type=Path, default=None)
     args = parser.parse_args(argv)
+    cycles = 5 if args.quick else 30
     config = DemoConfig(
         time_scale=args.time_scale,
         poses=24 if args.quick else 72,
         theta_step_deg=15.0 if args.quick else 5.0,
         measurements=300 if args.quick else 1081,
-        cycles=5 if args.quick else 30,
+        cycles=cycles,
         workdir=args.workdir or Path(tempfile.mkdtemp(prefix="xyt-bench-accuracy-")),
         error_budget=args.error_budget,
         budget_seed=args.budget_seed,
+        extra_steps=[
+            (f"validate-{m}-compensated", "validate", {"model": m, "cycles": cycles})
+            for m in ("self", "classical")
+        ],
     )
     terms = ErrorTerms()
+    switch = ErrorModelSwitch()
     marks: dict[str, tuple[float, float]] = {}
+
+    def on_node(node: object) -> None:
+        terms.attach(node)
+        switch.attach(node)
+
     steps, truth, report, workdir = run_demo(
-        config, say=print, progress=False, on_node=terms.attach
+        config, say=print, progress=False, on_node=on_node, on_step=switch.before
     )
+    print("\n".join(switch.log))
     print("\n".join(summary_lines(steps, truth, config.time_scale)))
     print(f"report: {report}")
 
@@ -142,6 +289,7 @@ def main(argv: list[str] | None = None) -> int:
             calibrations[method] = {
                 n: [float(getattr(msg, n)), float(msg.std_dev[i])] for i, n in enumerate(names)
             }
+    compensated_figures(steps, out)
     # Ground truth of the error terms at each step's end (the step ran from end - sim_s).
     print("\nError terms (ground truth) at the end of each step:")
     thermal = {}
@@ -179,7 +327,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     # the issue's keys first and last line: the machine-readable result
     print(json.dumps(out, allow_nan=True))
-    return 0 if len(steps) == 5 and all(s.ok for s in steps.values()) else 1
+    complete = len(steps) == 5 + len(config.extra_steps)
+    return 0 if complete and all(s.ok for s in steps.values()) else 1
 
 
 if __name__ == "__main__":

@@ -67,8 +67,9 @@ PARAMETERS: dict[str, tuple[Any, str, float | None]] = {
     ),
     "error_model": (
         "plain",
-        "'plain' or 'extended': after a classical calibration also select the extended error "
-        "model (xyt_core.extended_model) and use it in IK, FK, MoveToolTip and Validate",
+        "'plain' or 'extended': a classical calibration also selects the extended error model "
+        "(xyt_core.extended_model) and Validate places its points through it (IK, FK and "
+        "MoveToolTip use a calibration's extended model whenever it has one)",
         None,
     ),
     "repeatability_linear": (

@@ -334,6 +334,8 @@ class DemoConfig:
     error_budget: str = "ideal"  # the simulated bench's error budget (name or YAML file)
     budget_seed: int = 0  # which bench of the budget's make
     private_domain: bool = True  # own ROS domain, so no other graph interferes
+    #: steps (name, action kind, goal fields) run after the protocol's five, e.g. a benchmark's
+    extra_steps: list[tuple[str, str, dict[str, Any]]] = field(default_factory=list)
 
 
 def run_demo(
@@ -341,11 +343,13 @@ def run_demo(
     say: Callable[[str], None] = print,
     progress: bool = True,
     on_node: Callable[[Any], None] | None = None,
+    on_step: Callable[[str], None] | None = None,
 ) -> tuple[dict[str, StepOutcome], dict[str, float], Path, Path]:
     """Bring up the graph, run every step; returns (steps, truth, report path, workdir).
 
     on_node(node): called with the demo's (spun, sim-time) node before the first step,
-    e.g. to subscribe to the simulator's ground truth (benchmarks/accuracy.py)."""
+    e.g. to subscribe to the simulator's ground truth (benchmarks/accuracy.py);
+    on_step(name): called before each step (e.g. to set a node parameter)."""
     import rclpy
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -418,8 +422,11 @@ def run_demo(
             ),
             ("validate-self", "validate", {"model": "self", "cycles": config.cycles}),
             ("validate-classical", "validate", {"model": "classical", "cycles": config.cycles}),
+            *config.extra_steps,
         ]
         for name, kind, fields in plan:
+            if on_step is not None:
+                on_step(name)
             bar = ProgressBar(f"{name:<18}") if progress else None
 
             def on_feedback(fb: Any, bar: ProgressBar | None = bar, kind: str = kind) -> None:

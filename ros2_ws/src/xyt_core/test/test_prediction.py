@@ -169,10 +169,9 @@ def test_extended_classical_keeps_the_lens_term_and_compensated_validation_is_be
     text = open(summary, encoding="utf-8").read()
     assert "Extended error model" in text and "lens_k1" in text
     # validated through it: better than the plain model on the same distorted camera
-    compensated = session("validate", DistortedRig(seed=7)).run(
+    compensated = session("validate", DistortedRig(seed=7), "extended").run(
         run_validate, ValidateRequest(model="classical", cycles=3)
     )
-    state.remember(cal.with_updates(extended_model=None))
     plain = session("validate", DistortedRig(seed=7)).run(
         run_validate, ValidateRequest(model="classical", cycles=3)
     )

@@ -560,17 +560,18 @@ def _validation_model(
 ) -> tuple[ExtendedModel | None, str]:
     """The extended model that places the test points, and how ("" = plain).
 
-    A classical calibration with an extended_model section is validated through it. The
-    self model has no image terms and its data (one image point) cannot identify the
-    extended ones: with settings.error_model "extended" it takes the robot-frame terms of
-    the latest classical calibration's extended model about its own γ, L, τ
-    (``ExtendedModel.with_base``); the measurement through the located camera stays plain.
+    Only with settings.error_model "extended" (so one bench validates a calibration both
+    plain and compensated): a classical calibration with an extended_model section is
+    validated through it. The self model has no image terms and its data (one image point)
+    cannot identify the extended ones: it takes the robot-frame terms of the latest classical
+    calibration's extended model about its own γ, L, τ (``ExtendedModel.with_base``); the
+    measurement through the located camera stays plain.
     """
+    if session.settings.error_model != "extended":
+        return None, ""
     if cal.method == "classical":
         ext = cal.extended()
         return ext, (f"extended model, terms {list(ext.terms)}" if ext is not None else "")
-    if session.settings.error_model != "extended":
-        return None, ""
     with session.state.lock:
         classical = session.state.latest.get("classical")
     ext = classical.extended() if classical is not None else None
