@@ -19,11 +19,12 @@ run (sum of the steps); self_vs_classical_sigma: (self − classical) of L and �
 sqrt(σ_self² + σ_classical²). Extra keys (`time_scale`, `quick`, `steps`, `truth`,
 `calibrations`, `thermal`) help the reading, the issue's keys are the contract.
 
-Issue 11 (`compensated`, `predicted_over_measured`): calibration_node runs with
-`error_model` "extended" for the classical calibration (the extended model is selected on
-its measurements), "plain" for the two plain validations, "extended" again for two more
-validations of the same test points: the classical model through its extended model, the
-self model with the extended model's robot-frame terms. predicted_over_measured: per
+Issue 11 (`compensated`, `predicted_over_measured`): after the protocol (plain, the
+paper's 5 squares), calibration_node's `error_model` is set to "extended" and a second
+classical calibration runs (EXTENDED_MEASUREMENTS on 12 squares, one Θ each: the paper's 5
+cannot separate the rotary harmonics), its extended model selected on its measurements;
+then the same test points are validated again: the classical model through its extended
+model, the self model with the extended model's robot-frame terms. predicted_over_measured: per
 model, the mean over the test points of the predicted radial σ (Iso9283Point
 .predicted_sigma_m, plus the centroid noise the measurement adds, CENTROID_SIGMA_PX) over
 the measured RMS distance attained − target over every cycle. The test points are the
@@ -52,11 +53,9 @@ ERROR_TERMS_TOPIC = "/xyt/sim/ground_truth/errors"
 #: benchmarks/extended_model.py): the measured error has it, the tool tip's σ does not
 CENTROID_SIGMA_PX = 0.1
 #: calibration_node's error_model before each step (issue 11's compensated validations)
-ERROR_MODEL_BEFORE = {
-    "classical": "extended",
-    "validate-self": "plain",
-    "validate-self-compensated": "extended",
-}
+ERROR_MODEL_BEFORE = {"classical-extended": "extended"}
+#: measurements of the extended model's classical calibration (12 squares, one Θ each)
+EXTENDED_MEASUREMENTS = 300
 #: error terms shown per step (SI keys of xyt_sim.truth.ErrorState.as_dict)
 SHOWN = ("delta_t_k", "camera_drift_x_m", "camera_drift_y_m", "tool_drift_x_m", "tool_drift_y_m")
 
@@ -164,8 +163,9 @@ def _test_point_distance_um(steps: dict, name: str) -> float:
     val = read_dataset(step.result.dataset_path)
     val = val.select(val.sequence == "validate")
     poses = []
-    for method in ("self", "classical"):
-        s = steps.get(method)
+    for name, method in (("self", "self"), ("classical", "classical"),
+                         ("classical-extended", "classical")):  # fmt: skip
+        s = steps.get(name)
         if s is not None and s.ok:
             d = read_dataset(s.result.dataset_path)
             d = d.select(d.sequence == method)
@@ -185,7 +185,7 @@ def compensated_figures(steps: dict, out: dict) -> None:
     """Issue 11: `compensated` AP/RP and `predicted_over_measured` per model (module doc)."""
     out["compensated"], out["predicted_over_measured"] = {}, {}
     out["test_point_distance_um"], out["extended_terms"] = {}, []
-    classical = steps.get("classical")
+    classical = steps.get("classical-extended")
     lam = classical.result.calibration.scale if classical is not None and classical.ok else 0.0
     if lam:
         out["extended_terms"] = sorted(
@@ -241,8 +241,11 @@ def main(argv: list[str] | None = None) -> int:
         error_budget=args.error_budget,
         budget_seed=args.budget_seed,
         extra_steps=[
-            (f"validate-{m}-compensated", "validate", {"model": m, "cycles": cycles})
-            for m in ("self", "classical")
+            ("classical-extended", "classical", {"measurements": EXTENDED_MEASUREMENTS}),
+            *(
+                (f"validate-{m}-compensated", "validate", {"model": m, "cycles": cycles})
+                for m in ("self", "classical")
+            ),
         ],
     )
     terms = ErrorTerms()

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from test_procedures import CAMERA, TRUE, FakeRig
 from xyt_core.calibration_store import Calibration, CalibrationStore
+from xyt_core.dataset import read_dataset
 from xyt_core.kinematics import (
     CameraParameters,
     JointLimits,
@@ -85,9 +86,9 @@ def test_drift_covariance_adds_the_tool_offset_and_the_image_offset():
         predict_tool_tip(cal, 250e-6, 180e-6, 0.7, drift_cov=np.eye(2))
 
 
-def _classical(session_factory, rig, error_model="plain"):
+def _classical(session_factory, rig, error_model="plain", squares=0):
     return session_factory("classical", rig, error_model).run(
-        run_classical, ClassicalRequest(measurements=200, seed=2)
+        run_classical, ClassicalRequest(squares=squares, measurements=300, seed=2)
     )
 
 
@@ -163,8 +164,8 @@ def test_extended_classical_keeps_the_lens_term_and_compensated_validation_is_be
     assert abs(k1[0] - K1) < max(3 * sigma[0], 0.05 * K1), (k1, sigma)
     dropped = [r for r in model.reports if not r.kept]
     assert {r.name for r in dropped} >= {"rotary_1", "rotary_2", "scale_gradient"}
-    assert all(r.reason.startswith(("dropped", "not tried")) for r in dropped)
-    assert "5 distinct Theta" in next(r.reason for r in dropped if r.name == "rotary_1")
+    assert all(r.reason.startswith("dropped") for r in dropped)
+    assert len(np.unique(read_dataset(out.dataset_path).theta)) == 12  # EXTENDED_SQUARES
     summary = out.report_path + "/summary.md"
     text = open(summary, encoding="utf-8").read()
     assert "Extended error model" in text and "lens_k1" in text
@@ -179,6 +180,11 @@ def test_extended_classical_keeps_the_lens_term_and_compensated_validation_is_be
     assert compensated.summary.ap_max_m < 0.5 * plain.summary.ap_max_m, (
         compensated.message, plain.message,
     )  # fmt: skip
+    # the paper's 5 squares cannot identify it: said, and the calibration stays plain
+    five = _classical(session, DistortedRig(seed=5), "extended", squares=5)
+    assert five.calibration.extended_model is None
+    assert "5 distinct Theta" in five.calibration.extra["extended_model"]
+    assert "5 distinct Theta" in open(five.report_path + "/summary.md", encoding="utf-8").read()
     for s in (compensated.summary, plain.summary):
         assert len(s.predicted_sigma_m) == 5
         assert all(0 < v < 1e-6 for v in s.predicted_sigma_m), s.predicted_sigma_m

@@ -442,12 +442,10 @@ def distinct_thetas(theta: np.ndarray) -> int:
     return int(np.unique(np.round(np.mod(np.asarray(theta, float), 2 * math.pi), 6)).size)
 
 
-def _folds(
-    data: ClassicalData, k: int, seed: int, by_theta: bool | None = None
-) -> tuple[np.ndarray, str]:
+def _folds(data: ClassicalData, k: int, seed: int) -> tuple[np.ndarray, str]:
     theta = np.round(np.mod(data.theta, 2 * math.pi), 6)
     values, inverse = np.unique(theta, return_inverse=True)
-    if by_theta if by_theta is not None else values.size >= 4:
+    if values.size >= 4:
         k = min(k, values.size)
         return inverse % k, f"{k} folds by Theta value ({values.size} values)"
     rng = np.random.default_rng(seed)
@@ -480,18 +478,16 @@ def select_model(
     z_min: float = Z_MIN,
     lut: str | None = "image",
     reference: ModelReference | None = None,
-    by_theta: bool | None = None,
 ) -> ExtendedModel:
     """Forward selection of the extended terms by held-out cross-validation (module docstring).
 
     base0: the plain estimate (γ, L, τ, ζ, u0, v0). lut: "image", "joint" or None, the
     residual look-up table tried after the terms (kept when it lowers the held-out error).
-    by_theta: folds by Θ value (True), random (False), or Θ when ≥ 4 distinct (None).
     """
     candidates = _check_terms(candidates)
     ref = reference or ModelReference.from_joints(data.x, data.y)
     base0 = np.asarray(base0, float)
-    group, fold_text = _folds(data, folds, seed, by_theta)
+    group, fold_text = _folds(data, folds, seed)
     k = int(group.max()) + 1
     fold_rows = np.repeat(group, 2)
     w0 = _model_points(base0, {}, data.scale, ref, data.x, data.y, data.theta)[1]

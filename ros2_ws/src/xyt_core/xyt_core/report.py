@@ -331,8 +331,13 @@ class RunReport:
         )
         return png
 
-    def add_extended_model(self, model: Any) -> None:
-        """Which extended terms were kept and why (``extended_model.TermReport``), with values."""
+    def add_extended_model(self, model: Any, reason: str = "") -> None:
+        """Which extended terms were kept and why (``extended_model.TermReport``), with values;
+        model None: why none was identified (`reason`)."""
+        title = "Extended error model (issue 11)"
+        if model is None:
+            self._sections["extended"] = _Section(title, reason or "not identified", 2)
+            return
         rows = []
         for r in model.reports:
             values = ""
@@ -357,7 +362,7 @@ class RunReport:
                 f"{_fmt(lut.get('cv_rms_without_px', math.nan), 1.0, 4)} -> "
                 f"{_fmt(lut.get('cv_rms_px', math.nan), 1.0, 4)} px)."
             )
-        self._sections["extended"] = _Section("Extended error model (issue 11)", body, 2)
+        self._sections["extended"] = _Section(title, body, 2)
 
     def add_note(self, key: str, title: str, text: str, order: int = 9) -> None:
         """A free section (e.g. the robot frame location, or why a step failed)."""

@@ -9,7 +9,6 @@ classical calibration (II-C), ISO 9283 validation (IV-B).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,12 +17,11 @@ import numpy as np
 
 from xyt_core.calibration_store import Calibration
 from xyt_core.extended_model import (
-    DEFAULT_TERMS,
     ROBOT_TERMS,
     ClassicalData,
     ExtendedModel,
     ExtendedModelError,
-    TermReport,
+    classical_extended_trajectory,
     distinct_thetas,
     select_model,
 )
@@ -49,6 +47,7 @@ from xyt_core.procedures import (
 )
 from xyt_core.report import RunReport, ValidationSummary, format_parameter
 from xyt_core.sequences import (
+    JointPose,
     RobotFrameProbe,
     ScalePath,
     ValidationPlan,
@@ -360,7 +359,7 @@ class ClassicalRequest:
 
 def run_classical(session: CalibrationSession, req: ClassicalRequest) -> CalibrationOutcome:
     """Measure the sphere along five squares with Theta varied; identify the six parameters."""
-    squares = req.squares or CLASSICAL_SQUARES
+    squares = req.squares or _default_squares(session)
     count = req.measurements or CLASSICAL_MEASUREMENTS
     side = req.side or CLASSICAL_SIDE_M
     if count < squares:
@@ -371,7 +370,7 @@ def run_classical(session: CalibrationSession, req: ClassicalRequest) -> Calibra
     if not math.isfinite(scale):
         raise Refused("lambda is unknown: run CalibrateScale (apply) or load a calibration")
     centre = (session.settings.classical_centre_x, session.settings.classical_centre_y)
-    poses = classical_poses(count, squares, side, centre)
+    poses = _classical_poses(session, req, count, squares, side, centre)
     recorder = session.open_dataset({"seed": req.seed, "squares": squares, "side_m": side})
 
     def progress(done: int, total: int, stage: str, **_kw: Any) -> None:
@@ -392,14 +391,44 @@ def run_classical(session: CalibrationSession, req: ClassicalRequest) -> Calibra
     report = session.report("classical")
     report.add_dataset(session.dataset_path)
     report.add_calibration(cal, *arrays)
-    if extended is not None:
-        report.add_extended_model(extended)
+    if session.settings.error_model == "extended":
+        report.add_extended_model(extended, str(cal.extra.get("extended_model", "")))
     report.write_summary()
     return _finish(session, cal, req.apply, len(got), report, "measurements")
 
 
 #: distinct Θ values below which the rotary terms are not tried (no held-out redundancy)
 MIN_THETAS_ROTARY = 8
+#: Θ values of a classical calibration for the extended model when the goal leaves squares
+#: at 0: Θ diversity separates the rotary harmonics from L, τ, w0 (the paper's 5 cannot)
+EXTENDED_SQUARES = 12
+
+
+def _default_squares(session: CalibrationSession) -> int:
+    """The paper's 5 squares, or EXTENDED_SQUARES with settings.error_model "extended"."""
+    return EXTENDED_SQUARES if session.settings.error_model == "extended" else CLASSICAL_SQUARES
+
+
+def _classical_poses(
+    session: CalibrationSession,
+    req: ClassicalRequest,
+    count: int,
+    squares: int,
+    side: float,
+    centre: tuple[float, float],
+) -> list[JointPose]:
+    """The paper's concentric squares; with error_model "extended" and squares left at 0 the
+    extended model's grid instead (``extended_model.classical_extended_trajectory``: the same
+    k × k grid over side × side at each of EXTENDED_SQUARES Θ, k = round(√(count / 12)),
+    so every held-out Θ sees the same points)."""
+    if session.settings.error_model != "extended" or req.squares:
+        return classical_poses(count, squares, side, centre)
+    k = max(2, round(math.sqrt(count / squares)))
+    x, y, theta = classical_extended_trajectory(squares, k, side, centre)
+    return [
+        JointPose(float(x[n]), float(y[n]), float(theta[n]), n // (k * k), n % (k * k))
+        for n in range(x.size)
+    ]
 
 
 def classical_model(
@@ -420,28 +449,22 @@ def classical_model(
         return cal, None
     values = [cal.gamma, cal.length, cal.tau, cal.zeta, cal.u0, cal.v0]
     n_theta = distinct_thetas(theta)
-    candidates, skipped = DEFAULT_TERMS, ()
+    why = ""
     if n_theta < MIN_THETAS_ROTARY:
         # The paper's squares: as many Θ offsets as the rotary harmonics, L, τ and w0 have
-        # unknowns, so held-out Θ cannot judge them: not tried, and folds are random.
-        candidates = tuple(t for t in DEFAULT_TERMS if t not in ("rotary_1", "rotary_2"))
+        # unknowns; a term fit there takes up the rotary errors and misplaces other points.
         why = (
-            f"not tried: {n_theta} distinct Theta values cannot separate the rotary harmonics "
-            f"from L, tau and w0 (needs >= {MIN_THETAS_ROTARY}; "
-            "extended_model.classical_extended_trajectory)"
+            f"not identified: {n_theta} distinct Theta values cannot separate the rotary "
+            f"harmonics from L, tau, w0 and the other terms (needs >= {MIN_THETAS_ROTARY}: "
+            f"ClassicalCalibrate squares, default {EXTENDED_SQUARES} with error_model extended)"
         )
-        skipped = tuple(
-            TermReport(t, False, why, math.nan, math.nan, math.nan)
-            for t in ("rotary_1", "rotary_2")
-        )
-    try:
-        model = select_model(
-            ClassicalData(x, y, theta, u, v, cal.scale), values, candidates,
-            by_theta=None if not skipped else False,
-        )  # fmt: skip
-    except ExtendedModelError as exc:  # e.g. too few measurements: the plain model stays
-        return cal.with_updates(extra={**cal.extra, "extended_model_error": str(exc)[:200]}), None
-    model = dataclasses.replace(model, reports=skipped + model.reports)
+    else:
+        try:
+            model = select_model(ClassicalData(x, y, theta, u, v, cal.scale), values)
+        except ExtendedModelError as exc:  # e.g. too few measurements: the plain model stays
+            why = f"not identified: {exc}"
+    if why:
+        return cal.with_updates(extra={**cal.extra, "extended_model": why[:300]}), None
     return cal.with_updates(extended_model=model.to_dict()), model
 
 
