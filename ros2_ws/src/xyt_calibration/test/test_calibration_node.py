@@ -365,6 +365,8 @@ def test_iso9283_validation(sim, model):
     ap = math.hypot(np.mean(p1.attained_a) - p1.target_a, np.mean(p1.attained_b) - p1.target_b)
     assert p1.ap_m == pytest.approx(ap * metres_per_unit, rel=1e-9)
     assert (Path(result.report_path) / f"iso9283-{model}.png").is_file()
+    # issue 11: the predicted σ beside AP / RP (parameters + repeatability; ideal bench)
+    assert all(0 < p.predicted_sigma_m < 1e-6 for p in result.points), result.points
     sim.results[f"validate-{model}"] = result
 
 
@@ -430,12 +432,18 @@ def test_kinematics_services_use_the_active_calibration(sim):
     assert fk.success and (fk.robot_x, fk.robot_y) == pytest.approx(tuple(p), abs=1e-12)
     camera = CameraParameters(cal.scale, cal.zeta, cal.u0, cal.v0)
     assert fk.has_image and (fk.u, fk.v) == pytest.approx(tuple(robot_to_image(p, camera)))
+    # issue 11: predicted covariances, symmetric PSD, of the repeatability's size and more
+    for flat, low, high in ((fk.robot_covariance, 1e-8, 1e-6), (fk.image_covariance, 1e-2, 2.0)):
+        c = np.asarray(flat).reshape(2, 2)
+        assert np.allclose(c, c.T, rtol=1e-9, atol=0) and np.linalg.eigvalsh(c).min() >= 0, c
+        assert low < math.sqrt(np.trace(c)) < high, c
     ik = sim.ros.call(
         InverseKinematics,
         "/xyt_calibration/inverse_kinematics",
         InverseKinematics.Request(frame="image", a=fk.u, b=fk.v, theta=0.3),
     )
     assert ik.success and (ik.x, ik.y) == pytest.approx((250e-6, 200e-6), abs=1e-12)
+    np.testing.assert_allclose(ik.robot_covariance, fk.robot_covariance, rtol=1e-6)
     far = sim.ros.call(
         InverseKinematics,
         "/xyt_calibration/inverse_kinematics",

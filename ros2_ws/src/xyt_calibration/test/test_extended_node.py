@@ -19,13 +19,12 @@ import pytest
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
 import rclpy  # noqa: E402
-import yaml  # noqa: E402
 from action_msgs.msg import GoalStatus  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from xyt_calibration.self_calib import CalibrationClient  # noqa: E402
 from xyt_calibration.sim_graph import SimGraph  # noqa: E402
 from xyt_common.rclpy_fixes import Spinner  # noqa: E402
-from xyt_core.calibration_store import read_calibration  # noqa: E402
+from xyt_core.calibration_store import read_calibration, write_calibration  # noqa: E402
 from xyt_interfaces.srv import (  # noqa: E402
     ForwardKinematics,
     InverseKinematics,
@@ -146,10 +145,10 @@ def test_extended_classical_keeps_terms_and_moves_the_tool_tip_better(bench):
         assert "extended model" in r.message
 
     # The same calibration without its extended section: a plain YAML, loaded as before
-    doc = yaml.safe_load((work / "calibration" / "calibration.yaml").read_text())
-    doc.pop("extended_model")
-    plain_path = work / "calibration" / "plain.yaml"
-    plain_path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    plain_path = write_calibration(
+        work / "calibration" / "plain.yaml", stored.with_updates(extended_model=None)
+    )
+    assert "extended_model" not in plain_path.read_text()
     loaded = ros.call(
         LoadCalibration, "/xyt_calibration/load_calibration",
         LoadCalibration.Request(path=str(plain_path)),
