@@ -183,7 +183,7 @@ def test_extended_classical_keeps_the_lens_term_and_compensated_validation_is_be
     # the paper's 5 squares cannot identify it: said, and the calibration stays plain
     five = _classical(session, DistortedRig(seed=5), "extended", squares=5)
     assert five.calibration.extended_model is None
-    assert "5 distinct Theta" in five.calibration.extra["extended_model"]
+    assert "5 distinct Theta" in five.calibration.extra["extended_model_note"]
     assert "5 distinct Theta" in open(five.report_path + "/summary.md", encoding="utf-8").read()
     for s in (compensated.summary, plain.summary):
         assert len(s.predicted_sigma_m) == 5

@@ -392,13 +392,13 @@ def run_classical(session: CalibrationSession, req: ClassicalRequest) -> Calibra
     report.add_dataset(session.dataset_path)
     report.add_calibration(cal, *arrays)
     if session.settings.error_model == "extended":
-        report.add_extended_model(extended, str(cal.extra.get("extended_model", "")))
+        report.add_extended_model(extended, str(cal.extra.get("extended_model_note", "")))
     report.write_summary()
     return _finish(session, cal, req.apply, len(got), report, "measurements")
 
 
-#: distinct Θ values below which the rotary terms are not tried (no held-out redundancy)
-MIN_THETAS_ROTARY = 8
+#: distinct Θ values below which no extended model is identified (no held-out redundancy)
+MIN_EXTENDED_THETAS = 8
 #: Θ values of a classical calibration for the extended model when the goal leaves squares
 #: at 0: Θ diversity separates the rotary harmonics from L, τ, w0 (the paper's 5 cannot)
 EXTENDED_SQUARES = 12
@@ -450,12 +450,12 @@ def classical_model(
     values = [cal.gamma, cal.length, cal.tau, cal.zeta, cal.u0, cal.v0]
     n_theta = distinct_thetas(theta)
     why = ""
-    if n_theta < MIN_THETAS_ROTARY:
+    if n_theta < MIN_EXTENDED_THETAS:
         # The paper's squares: as many Θ offsets as the rotary harmonics, L, τ and w0 have
         # unknowns; a term fit there takes up the rotary errors and misplaces other points.
         why = (
             f"not identified: {n_theta} distinct Theta values cannot separate the rotary "
-            f"harmonics from L, tau, w0 and the other terms (needs >= {MIN_THETAS_ROTARY}: "
+            f"harmonics from L, tau, w0 and the other terms (needs >= {MIN_EXTENDED_THETAS}: "
             f"ClassicalCalibrate squares, default {EXTENDED_SQUARES} with error_model extended)"
         )
     else:
@@ -464,7 +464,7 @@ def classical_model(
         except ExtendedModelError as exc:  # e.g. too few measurements: the plain model stays
             why = f"not identified: {exc}"
     if why:
-        return cal.with_updates(extra={**cal.extra, "extended_model": why[:300]}), None
+        return cal.with_updates(extra={**cal.extra, "extended_model_note": why[:300]}), None
     return cal.with_updates(extended_model=model.to_dict()), model
 
 
