@@ -161,3 +161,11 @@ def test_extended_classical_keeps_terms_and_moves_the_tool_tip_better(bench):
     # seed 2's rotary errors: the plain model about 1 µm off, the extended well below
     assert extended.mean() < 0.6 * plain.mean(), (extended, plain)
     assert extended.mean() < 0.5e-6, extended
+
+
+def test_error_model_parameter_is_plain_or_extended():
+    from xyt_calibration.calibration_params import check_parameters
+
+    assert check_parameters({"error_model": "extended", "repeatability_linear": 0.0}) == []
+    bad = check_parameters({"error_model": "fancy", "repeatability_rotary": -1.0})
+    assert len(bad) == 2 and "one of ('plain', 'extended')" in bad[0] and ">= 0" in bad[1]
