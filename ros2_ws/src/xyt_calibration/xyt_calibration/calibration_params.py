@@ -75,6 +75,19 @@ PARAMETERS: dict[str, tuple[Any, str, float | None]] = {
         "[s, node clock] re-anchor (apply) this often while no sequence runs; 0 = off",
         0.0,
     ),
+    "error_model": (
+        "plain",
+        "'plain' or 'extended': a classical calibration also selects the extended error model "
+        "(xyt_core.extended_model) and Validate places its points through it (IK, FK and "
+        "MoveToolTip use a calibration's extended model whenever it has one)",
+        None,
+    ),
+    "repeatability_linear": (
+        0.1e-6,
+        "[m] 1 sigma end-of-move scatter of X, Y, in the predicted covariances",
+        0.0,
+    ),
+    "repeatability_rotary": (2e-6, "[rad] the same of Theta", 0.0),
 }
 #: the data folders are fixed at start: a request cannot move the roots
 PATH_PARAMS = ("store_dir", "data_dir", "report_dir")
@@ -84,6 +97,8 @@ FIXED_PARAMS = (*PATH_PARAMS, "temperature_topic")
 MAY_BE_EMPTY = ("temperature_topic",)
 #: the data roots (name -> path parameter): every file a request names must lie in one
 DATA_ROOTS = {"store": "store_dir", "sessions": "data_dir", "reports": "report_dir"}
+#: string parameters with a fixed set of values
+CHOICES = {"error_model": ("plain", "extended")}
 #: parameters that are fractions, with their upper bound
 MAXIMA = {"servo_gain": 1.0, "max_failed_fraction": 1.0}
 
@@ -109,6 +124,9 @@ def _problem(name: str, value: Any) -> str:
     if isinstance(default, bool):
         ok = isinstance(value, bool)
         return "" if ok else f"parameter '{name}' must be true or false, got {value!r}"
+    if name in CHOICES:
+        ok = value in CHOICES[name]
+        return "" if ok else f"parameter '{name}' must be one of {CHOICES[name]}, got {value!r}"
     if isinstance(default, str):
         ok = isinstance(value, str) and (bool(value.strip()) or name in MAY_BE_EMPTY)
         return "" if ok else f"parameter '{name}' must be a non-empty path, got {value!r}"

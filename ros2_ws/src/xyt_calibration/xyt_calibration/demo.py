@@ -24,7 +24,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -317,6 +317,10 @@ def combined_report(root: Path, truth: dict[str, float], steps: dict[str, StepOu
 # -- the run -------------------------------------------------------------------------------------
 
 
+#: a step's goal fields, or a function of the steps so far giving them
+StepFields = dict[str, Any] | Callable[[dict[str, Any]], dict[str, Any]]
+
+
 @dataclass
 class DemoConfig:
     """Sizes of the run (paper defaults) and the simulation's speed."""
@@ -334,9 +338,10 @@ class DemoConfig:
     error_budget: str = "ideal"  # the simulated bench's error budget (name or YAML file)
     budget_seed: int = 0  # which bench of the budget's make
     private_domain: bool = True  # own ROS domain, so no other graph interferes
-    #: steps after the protocol, each (name, kind, fields(steps so far) -> goal fields); run
-    #: whatever the one before gave (e.g. benchmarks/calibration_sim.py's designed runs)
-    extra_steps: tuple[tuple[str, str, Callable[[dict[str, Any]], dict[str, Any]]], ...] = ()
+    #: steps after the protocol, each (name, kind, goal fields or fields(steps so far) -> goal
+    #: fields); run whatever the one before gave, a failure does not end the demo (e.g. the
+    #: designed runs of benchmarks/calibration_sim.py, the compensated ones of accuracy.py)
+    extra_steps: Sequence[tuple[str, str, StepFields]] = ()
 
 
 def run_demo(
@@ -344,11 +349,13 @@ def run_demo(
     say: Callable[[str], None] = print,
     progress: bool = True,
     on_node: Callable[[Any], None] | None = None,
+    on_step: Callable[[str], None] | None = None,
 ) -> tuple[dict[str, StepOutcome], dict[str, float], Path, Path]:
     """Bring up the graph, run every step; returns (steps, truth, report path, workdir).
 
     on_node(node): called with the demo's (spun, sim-time) node before the first step,
-    e.g. to subscribe to the simulator's ground truth (benchmarks/accuracy.py)."""
+    e.g. to subscribe to the simulator's ground truth (benchmarks/accuracy.py);
+    on_step(name): called before each step (e.g. to set a node parameter)."""
     import rclpy
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -424,6 +431,8 @@ def run_demo(
         ]
         extra = {name for name, _, _ in config.extra_steps}
         for name, kind, fields in [*plan, *config.extra_steps]:
+            if on_step is not None:
+                on_step(name)
             if callable(fields):
                 fields = fields(steps)
             bar = ProgressBar(f"{name:<18}") if progress else None

@@ -87,6 +87,7 @@ __all__ = [
     "ResidualLUT",
     "TermReport",
     "classical_extended_trajectory",
+    "distinct_thetas",
     "fit_extended",
     "select_model",
 ]
@@ -434,6 +435,11 @@ class TermReport:
     cv_rms_without_px: float
     z: float
     delta_bic: float = math.nan
+
+
+def distinct_thetas(theta: np.ndarray) -> int:
+    """How many distinct Θ values (to 1 µrad) a dataset holds."""
+    return int(np.unique(np.round(np.mod(np.asarray(theta, float), 2 * math.pi), 6)).size)
 
 
 def _folds(data: ClassicalData, k: int, seed: int) -> tuple[np.ndarray, str]:
