@@ -396,7 +396,8 @@ class CalibrationActions:
 
     def _execute_move_tool_tip(self, goal_handle: Any, result: Any, _bag: Any) -> Any:
         goal = goal_handle.request
-        cal, result.drift_compensated = self.state.compensated()  # drift model applied
+        cal, drift_cov = self.state.compensated_with_covariance()  # drift model applied
+        result.drift_compensated = drift_cov is not None
         if cal is None or not cal.has_kinematics:
             raise Refused("no active calibration with kinematic parameters")
         if not all(math.isfinite(v) for v in (goal.a, goal.b, goal.theta)):
@@ -408,7 +409,7 @@ class CalibrationActions:
         try:
             x, y, pred = tool_tip_joints(
                 cal, goal.frame, goal.a, goal.b, goal.theta, self.driver.limits,
-                repeatability(self.p),
+                repeatability(self.p), drift_cov,
             )  # fmt: skip
         except UnreachableError as exc:
             raise ProcedureError(f"target unreachable: {exc}") from exc

@@ -67,15 +67,17 @@ def tool_tip_joints(
     theta: float,
     limits: Callable[[], JointLimits | None],
     rep: Repeatability | None = None,
+    drift_cov: np.ndarray | None = None,
 ) -> tuple[float, float, ToolTipPrediction]:
     """X, Y [m] that put the tool tip at (a, b) in `frame` ("robot" m, "image" px), and the
     predicted tool tip there with its covariances (``uncertainty.predict_joints``).
 
     Inverse kinematics of eq. 1 (robot frame) or of eqs. 1 and 8 (image frame), through the
     calibration's extended model when it has one, within the joint limits `limits()` asks
-    the driver for; UnreachableError says why not.
+    the driver for; `drift_cov`: the applied drift estimate's 4×4 covariance, added to the
+    predicted ones. UnreachableError says why not.
     """
-    return predict_joints(cal, frame, a, b, theta, limits(), rep)
+    return predict_joints(cal, frame, a, b, theta, limits(), rep, drift_cov)
 
 
 def fill_covariances(response: Any, prediction: ToolTipPrediction) -> None:
@@ -165,7 +167,8 @@ class CalibrationServices:
     def _on_forward_kinematics(
         self, request: ForwardKinematics.Request, response: ForwardKinematics.Response
     ) -> Any:
-        cal, response.drift_compensated = self.state.compensated()  # drift model applied
+        cal, drift_cov = self.state.compensated_with_covariance()  # drift model applied
+        response.drift_compensated = drift_cov is not None
         response.robot_x = response.robot_y = response.u = response.v = math.nan
         if cal is None or not cal.has_kinematics:
             response.success = False
@@ -176,7 +179,9 @@ class CalibrationServices:
             response.success = False
             response.message = problem
             return response
-        pred = predict_tool_tip(cal, request.x, request.y, request.theta, repeatability(self.p))
+        pred = predict_tool_tip(
+            cal, request.x, request.y, request.theta, repeatability(self.p), drift_cov
+        )
         p = pred.robot
         response.success = bool(np.all(np.isfinite(p)))
         response.robot_x, response.robot_y = float(p[0]), float(p[1])
@@ -192,7 +197,8 @@ class CalibrationServices:
     def _on_inverse_kinematics(
         self, request: InverseKinematics.Request, response: InverseKinematics.Response
     ) -> Any:
-        cal, response.drift_compensated = self.state.compensated()  # drift model applied
+        cal, drift_cov = self.state.compensated_with_covariance()  # drift model applied
+        response.drift_compensated = drift_cov is not None
         response.x = response.y = math.nan
         response.theta = request.theta
         if cal is None or not cal.has_kinematics:
@@ -209,7 +215,7 @@ class CalibrationServices:
                 raise UnreachableError(problem)
             x, y, pred = tool_tip_joints(
                 cal, request.frame, request.a, request.b, request.theta, self.driver.limits,
-                repeatability(self.p),
+                repeatability(self.p), drift_cov,
             )  # fmt: skip
         except UnreachableError as exc:
             response.success = False

@@ -196,3 +196,50 @@ def test_a_stored_drift_history_is_applied_after_loading(tmp_path):
     # no temperature known while the model needs one: not applied
     state.conditions = lambda: (7200.0, math.nan)
     assert state.compensated() == (state.active, False)
+
+
+def test_the_applied_drift_estimate_moves_an_extended_model_and_widens_the_prediction(tmp_path):
+    """compensated_with_covariance: the drift estimate's covariance goes into the predicted
+    covariances (FK/IK/MoveToolTip), and an extended model's base moves with the offset."""
+    from xyt_core.calibration_store import write_calibration
+    from xyt_core.extended_model import ExtendedModel, ModelReference
+    from xyt_core.uncertainty import predict_tool_tip
+
+    cov = tuple(tuple(r) for r in np.diag([4e-16, 4e-16, 1e-2, 1e-2]))
+    model = DriftModel(t_ref_s=0.0, temperature_ref_k=T_REF)
+    model.add(DriftObservation(3600.0, (0.2e-6, 0.1e-6, 0.8, -0.4), cov, T_REF + 2.0))
+    base = (TRUE.gamma, TRUE.length, TRUE.tau, CAMERA.zeta, CAMERA.u0, CAMERA.v0)
+    sigma = (1e-5, 1e-8, 1e-5, 1e-5, 0.01, 0.01)
+    extended = ExtendedModel(
+        base=base, scale=CAMERA.scale, reference=ModelReference(250e-6, 200e-6, 100e-6),
+        terms=(), coefficients=(), covariance=tuple(tuple(r) for r in np.diag(np.square(sigma))),
+        std_dev=sigma,
+    )  # fmt: skip
+    cal = _truth_calibration().with_updates(
+        drift_model=model.to_dict(), extended_model=extended.to_dict(),
+        parameter_names=("gamma", "length", "tau", "zeta", "u0", "v0"),
+        std_dev=sigma, covariance=tuple(tuple(r) for r in np.diag(np.square(sigma))),
+    )  # fmt: skip
+    store = CalibrationStore(tmp_path)
+    write_calibration(store.active_path, cal)
+    state = CalibrationState(store, conditions=lambda: (7200.0, T_REF + 1.0))
+    state.load()
+    moved, drift_cov = state.compensated_with_covariance()
+    assert drift_cov is not None and drift_cov.shape == (4, 4)
+    # half the temperature change: half the offset, in the plain and the extended parameters
+    assert moved.u0 == pytest.approx(CAMERA.u0 + 0.4)
+    moved_base = moved.extended().base
+    assert moved_base[4] == pytest.approx(CAMERA.u0 + 0.4)
+    assert moved_base[5] == pytest.approx(CAMERA.v0 - 0.2)
+    assert moved_base[1] == pytest.approx(moved.length, rel=1e-12)
+    q = (250e-6, 200e-6, 0.3)
+    plain = predict_tool_tip(moved, *q)
+    with_drift = predict_tool_tip(moved, *q, drift_cov=drift_cov)
+    assert plain.extended and with_drift.extended
+    extra = np.trace(with_drift.image_covariance) - np.trace(plain.image_covariance)
+    # at least the image offset's own variance, both axes (drift_cov's du0, dv0 diagonal)
+    assert extra >= drift_cov[2, 2] + drift_cov[3, 3] - 1e-12
+    assert np.all(np.linalg.eigvalsh(with_drift.robot_covariance) >= -1e-30)
+    # not compensated: no covariance
+    state.conditions = lambda: (7200.0, math.nan)
+    assert state.compensated_with_covariance() == (state.active, None)

@@ -284,12 +284,37 @@ class CalibrationState:
         cal = active if cal is None else cal
         if cal is None or cal is not active or not cal.has_kinematics:
             return cal, False
+        compensated, cov = self.compensated_with_covariance(cal)
+        return compensated, cov is not None
+
+    def compensated_with_covariance(
+        self, cal: Calibration | None = None
+    ) -> tuple[Calibration | None, np.ndarray | None]:
+        """`compensated`, with the drift estimate's 4×4 covariance (None: not compensated)
+        for the predicted covariances (``uncertainty.predict_tool_tip``'s drift_cov).
+
+        An extended model's base L, τ, u0, v0 move with the same offset (the re-anchor
+        estimated it against that model's predictions)."""
+        with self.lock:
+            active = self.active
+        cal = active if cal is None else cal
+        if cal is None or cal is not active or not cal.has_kinematics:
+            return cal, None
         estimate = self.drift_estimate()
         if estimate is None:
-            return cal, False
+            return cal, None
         values = apply_offset(cal.parameters, estimate[0])
-        changed = {k: values[k] for k in ("length", "tau", "u0", "v0")}
-        return cal.with_updates(**changed), True
+        changes: dict[str, Any] = {k: values[k] for k in ("length", "tau", "u0", "v0")}
+        if cal.extended_model is not None:
+            from xyt_core.extended_model import BASE_NAMES
+
+            model = cal.extended()
+            base = dict(zip(BASE_NAMES, model.base, strict=True))
+            moved = apply_offset({**base, "scale": model.scale}, estimate[0])
+            changes["extended_model"] = model.with_base(
+                **{k: moved[k] for k in ("length", "tau", "u0", "v0")}
+            ).to_dict()
+        return cal.with_updates(**changes), estimate[1]
 
     def remember(self, cal: Calibration) -> None:
         """The latest result of its method (validated by default), not made active."""
