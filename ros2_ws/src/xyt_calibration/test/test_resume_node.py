@@ -85,11 +85,13 @@ def _interrupted(sim, after: int):
     """A self-calibration cancelled once `after` poses are done: its result."""
     client = sim["client"]
     seen: list = []
+    # a goal sent before the client has discovered the server is lost (no response)
+    assert client.clients["self"].wait_for_server(timeout_sec=120.0), "no self_calibrate server"
     handle = wait_future(
         client.clients["self"].send_goal_async(
             client.goal("self", **GOAL), feedback_callback=lambda m: seen.append(m.feedback)
         ),
-        30,
+        60,
         "goal response",
     )
     assert handle.accepted
