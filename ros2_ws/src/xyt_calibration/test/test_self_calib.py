@@ -47,6 +47,39 @@ def test_default_subcommand_is_self_and_goals_are_si():
     assert parse(["validate", "--model", "self"]).command == "validate"
 
 
+def test_reanchor_goal_is_si_and_its_result_reads_in_micrometres():
+    kind, fields = build_goal(
+        _FakeClient(),
+        parse(
+            [
+                "reanchor",
+                "--poses",
+                "6",
+                "--start-deg",
+                "30",
+                "--target-sigma-um",
+                "0.2",
+                "--no-apply",
+            ]
+        ),  # fmt: skip
+    )
+    assert kind == "reanchor" and fields["poses"] == 6 and not fields["apply"]
+    assert fields["theta_start"] == pytest.approx(math.radians(30))
+    assert fields["target_sigma"] == pytest.approx(0.2e-6) and "use_target" not in fields
+    from xyt_interfaces.action import MoveToolTip, Reanchor
+
+    result = Reanchor.Result(
+        poses=4, bench_s=6.9, tip_shift_m=1.52e-6, tip_shift_sigma_m=0.097e-6,
+        tool_drift_m=0.46e-6, tool_drift_sigma_m=0.05e-6, image_drift_px=0.8,
+        image_drift_sigma_px=0.02, residual_rms_px=0.1,
+    )  # fmt: skip
+    text = "\n".join(describe_result("reanchor", result))
+    assert "4 poses, 6.9 s" in text and "shifted 1.520 ± 0.097 µm" in text
+    move = MoveToolTip.Result(robot_covariance=[4e-14, 0.0, 0.0, 9e-14], drift_compensated=True)
+    text = "\n".join(describe_result("move", move))
+    assert "predicted sigma x 0.200 µm, y 0.300 µm, drift compensated" in text
+
+
 def test_resume_reaches_the_self_and_classical_goals():
     _, fields = build_goal(_FakeClient(), parse(["--poses", "12", "--resume", "a/run-self.csv"]))
     assert fields["resume_dataset"] == "a/run-self.csv" and fields["poses"] == 12

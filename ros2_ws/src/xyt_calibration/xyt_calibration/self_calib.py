@@ -7,6 +7,7 @@
     self_calib self|classical ... --resume DATASET     resume an interrupted run from its dataset
     self_calib validate [--model self|classical]       Validate (ISO 9283)
     self_calib move robot|image A B [--theta DEG]      MoveToolTip
+    self_calib reanchor [--poses N] [--no-apply]       Reanchor: re-estimate the drift (seconds)
     self_calib --bag PATH [--method M] [--seed S]      offline re-identification of a session bag
     self_calib export-urdf [--calibration FILE] [-o FILE]   URDF of a calibration (no ROS)
 
@@ -29,7 +30,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-SUBCOMMANDS = ("self", "scale", "classical", "validate", "move", "export-urdf")
+SUBCOMMANDS = ("self", "scale", "classical", "validate", "move", "reanchor", "export-urdf")
 ACTIONS = {
     "scale": ("CalibrateScale", "calibrate_scale"),
     "self": ("SelfCalibrate", "self_calibrate"),
@@ -240,11 +241,26 @@ def describe_result(kind: str, result: Any) -> list[str]:
             f"joints x {result.x * 1e6:.2f} µm, y {result.y * 1e6:.2f} µm, "
             f"theta {math.degrees(result.theta):.3f} deg"
         )
+        cov = list(getattr(result, "robot_covariance", []))
+        if len(cov) == 4 and all(math.isfinite(v) for v in cov):
+            sigma = math.sqrt(max(cov[0], 0.0)), math.sqrt(max(cov[3], 0.0))
+            drift = ", drift compensated" if getattr(result, "drift_compensated", False) else ""
+            lines.append(
+                f"  predicted sigma x {sigma[0] * 1e6:.3f} µm, y {sigma[1] * 1e6:.3f} µm{drift}"
+            )
         if result.measured:
             lines.append(
                 f"  measured ({result.u:.2f}, {result.v:.2f}) px, "
                 f"error {result.error_m * 1e6:.3f} µm"
             )
+    elif kind == "reanchor":
+        lines.append(
+            f"Re-anchor ({result.poses} poses, {result.bench_s:.1f} s): tool tip shifted "
+            f"{result.tip_shift_m * 1e6:.3f} ± {result.tip_shift_sigma_m * 1e6:.3f} µm; tool "
+            f"{result.tool_drift_m * 1e6:.3f} ± {result.tool_drift_sigma_m * 1e6:.3f} µm, "
+            f"image origin {result.image_drift_px:.3f} ± {result.image_drift_sigma_px:.3f} px; "
+            f"residual {result.residual_rms_px:.3f} px"
+        )
     if getattr(result, "report_path", ""):
         lines.append(f"Report: {result.report_path}")
     if getattr(result, "dataset_path", ""):
@@ -291,6 +307,16 @@ def build_goal(client: CalibrationClient, args: argparse.Namespace) -> Any:
         return client.goal(
             "validate", model=args.model, cycles=args.cycles, theta=math.radians(args.theta_deg)
         )
+    if kind == "reanchor":
+        fields = dict(
+            poses=args.poses,
+            theta_start=math.radians(args.start_deg),
+            target_sigma=args.target_sigma_um * 1e-6,
+            apply=not args.no_apply,
+        )
+        if args.target is not None:
+            fields.update(use_target=True, target_u=args.target[0], target_v=args.target[1])
+        return client.goal("reanchor", **fields)
     scale = 1e-6 if args.frame == "robot" else 1.0
     return client.goal(
         "move",
@@ -407,6 +433,19 @@ def parser() -> argparse.ArgumentParser:
     m.add_argument("b", type=float, help="y [um] (robot) or v [px] (image)")
     m.add_argument("--theta-deg", type=float, default=0.0, help="Theta [deg]")
     m.add_argument("--measure", action="store_true", help="measure the attained position")
+
+    r = sub.add_parser(
+        "reanchor", parents=[common], help="re-estimate the drift against the active calibration"
+    )
+    r.add_argument("--poses", type=int, default=0, help="poses (0: the fewest for the sigma)")
+    r.add_argument("--start-deg", type=float, default=0.0, help="Theta of the first pose [deg]")
+    r.add_argument(
+        "--target-sigma-um", type=float, default=0.0, help="tool tip sigma to reach [um] (0.1)"
+    )
+    r.add_argument("--target", type=float, nargs=2, metavar=("U", "V"), help="fixed point [px]")
+    r.add_argument(
+        "--no-apply", action="store_true", help="only measure: do not update the drift model"
+    )
 
     from xyt_core.calibration_store import DEFAULT_DIRECTORY
 
