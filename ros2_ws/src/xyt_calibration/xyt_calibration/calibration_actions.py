@@ -28,14 +28,13 @@ from xyt_core.session import (
     camera_of,
     utc_slug,
 )
+from xyt_core.session_reanchor import ReanchorRequest, run_reanchor
 from xyt_core.session_runs import (
     ClassicalRequest,
-    ReanchorRequest,
     ScaleRequest,
     SelfRequest,
     ValidateRequest,
     run_classical,
-    run_reanchor,
     run_scale,
     run_self,
     run_validate,

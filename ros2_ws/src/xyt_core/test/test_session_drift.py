@@ -19,12 +19,11 @@ from xyt_core.kinematics import (
 )
 from xyt_core.procedures import CentroidSample, Joints
 from xyt_core.session import CalibrationSession, CalibrationState, IdentificationRunner, Refused
+from xyt_core.session_reanchor import ReanchorRequest, run_reanchor
 from xyt_core.session_runs import (
     ClassicalRequest,
-    ReanchorRequest,
     ValidateRequest,
     run_classical,
-    run_reanchor,
     run_validate,
 )
 
