@@ -28,13 +28,12 @@ import pytest
 
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
-import rclpy  # noqa: E402
 from action_msgs.msg import GoalStatus  # noqa: E402
+from calibration_graph import calibration_graph, data_params  # noqa: E402
 from geometry_msgs.msg import PointStamped  # noqa: E402
 from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
 from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
-from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
@@ -42,7 +41,6 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 from xyt_calibration.demo import encoder_frame_truth, read_truth  # noqa: E402
 from xyt_calibration.self_calib import CalibrationClient  # noqa: E402
 from xyt_calibration.sim_graph import SimGraph  # noqa: E402
-from xyt_common.rclpy_fixes import Spinner  # noqa: E402
 from xyt_core.calibration_store import read_calibration, write_calibration  # noqa: E402
 from xyt_core.dataset import read_dataset  # noqa: E402
 from xyt_core.kinematics import (  # noqa: E402
@@ -109,40 +107,13 @@ class Sim:
 def sim(tmp_path_factory):
     work = tmp_path_factory.mktemp("calibration_node")
     params = {
-        "calibration_node": {
-            "store_dir": str(work / "calibration"),
-            "data_dir": str(work / "sessions"),
-            "report_dir": str(work / "reports"),
-            "vision_timeout": 4.0,
-            "move_timeout": 30.0,
-        },
+        "calibration_node": data_params(work, vision_timeout=4.0, move_timeout=30.0),
         "sim_stage": {"x_max": X_MAX},
     }
-    own_default_context = not rclpy.ok()
-    if own_default_context:
-        rclpy.init()  # SimGraph.wait_ready spins on the default context's executor
-    graph = SimGraph(time_scale=TIME_SCALE, params=params, log_dir=work / "logs")
-    ros = spinner = None
-    try:
-        graph.start()
-        graph.wait_ready(timeout=120.0)
-        ros = RosHarness("calibration_node_test", use_sim_time=True)
-        measurements = ros.collect(Measurement, "/xyt_calibration/measurements", 500)
-        markers = ros.collect(MarkerArray, "/xyt_calibration/markers", 50)
-        # The action client on its own node and single-threaded spinner, as in self_calib.
-        client_node = Node("calibration_node_test_client", context=ros.context)
-        spinner = Spinner(client_node)
-        client = CalibrationClient(client_node)
-        yield Sim(graph, ros, client, read_truth(ros.node), work, measurements, markers)
-    finally:
-        if spinner is not None:
-            spinner.stop()
-            client_node.destroy_node()
-        if ros is not None:
-            ros.close()
-        graph.stop()
-        if own_default_context and rclpy.ok():
-            rclpy.shutdown()
+    with calibration_graph(work, "calibration_node", params, time_scale=TIME_SCALE) as g:
+        measurements = g.ros.collect(Measurement, "/xyt_calibration/measurements", 500)
+        markers = g.ros.collect(MarkerArray, "/xyt_calibration/markers", 50)
+        yield Sim(g.graph, g.ros, g.client, read_truth(g.ros.node), work, measurements, markers)
 
 
 def within_3_sigma(msg: CalibrationMsg, truth: dict[str, float]) -> dict[str, float]:

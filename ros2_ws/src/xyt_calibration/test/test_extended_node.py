@@ -18,19 +18,14 @@ import pytest
 
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
-import rclpy  # noqa: E402
 from action_msgs.msg import GoalStatus  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from xyt_calibration.self_calib import CalibrationClient  # noqa: E402
-from xyt_calibration.sim_graph import SimGraph  # noqa: E402
-from xyt_common.rclpy_fixes import Spinner  # noqa: E402
+from calibration_graph import calibration_graph, data_params  # noqa: E402
 from xyt_core.calibration_store import read_calibration, write_calibration  # noqa: E402
 from xyt_interfaces.srv import (  # noqa: E402
     ForwardKinematics,
     InverseKinematics,
     LoadCalibration,
 )
-from xyt_testing.ros import RosHarness  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -44,40 +39,14 @@ def bench(tmp_path_factory):
     budget = work / "static_bench.yaml"
     budget.write_text(STATIC_BENCH)
     params = {
-        "calibration_node": {
-            "store_dir": str(work / "calibration"),
-            "data_dir": str(work / "sessions"),
-            "report_dir": str(work / "reports"),
-            "vision_timeout": 4.0,
-            "move_timeout": 30.0,
-            "record_sessions": False,
-            "error_model": "extended",
-        },
-    }
-    own = not rclpy.ok()
-    if own:
-        rclpy.init()
-    graph = SimGraph(
-        time_scale=4.0, params=params, log_dir=work / "logs",
-        error_budget=str(budget), budget_seed=2,
-    )  # fmt: skip
-    ros = spinner = client_node = None
-    try:
-        graph.start()
-        graph.wait_ready(timeout=120.0)
-        ros = RosHarness("extended_node_test", use_sim_time=True)
-        client_node = Node("extended_node_test_client", context=ros.context)
-        spinner = Spinner(client_node)
-        yield work, graph, ros, CalibrationClient(client_node)
-    finally:
-        if spinner is not None:
-            spinner.stop()
-            client_node.destroy_node()
-        if ros is not None:
-            ros.close()
-        graph.stop()
-        if own and rclpy.ok():
-            rclpy.shutdown()
+        "calibration_node": data_params(
+            work, vision_timeout=4.0, move_timeout=30.0, record_sessions=False,
+            error_model="extended",
+        ),
+    }  # fmt: skip
+    with calibration_graph(work, "extended_node", params, error_budget=str(budget),
+                           budget_seed=2) as g:  # fmt: skip
+        yield work, g.graph, g.ros, g.client
 
 
 def _run(client, kind, **fields):

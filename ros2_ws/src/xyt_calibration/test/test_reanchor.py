@@ -15,20 +15,15 @@ import pytest
 
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
-import rclpy  # noqa: E402
 from action_msgs.msg import GoalStatus  # noqa: E402
+from calibration_graph import calibration_graph, data_params  # noqa: E402
 from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
 from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
-from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Temperature  # noqa: E402
-from xyt_calibration.self_calib import CalibrationClient  # noqa: E402
-from xyt_calibration.sim_graph import SimGraph  # noqa: E402
-from xyt_common.rclpy_fixes import Spinner  # noqa: E402
 from xyt_interfaces.msg import DriftEstimate  # noqa: E402
 from xyt_interfaces.srv import ForwardKinematics  # noqa: E402
-from xyt_testing.ros import RosHarness  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -54,37 +49,12 @@ def sim(tmp_path_factory):
     budget = work / "delayed_warmup.yaml"
     budget.write_text(BUDGET)
     params = {
-        "calibration_node": {
-            "store_dir": str(work / "calibration"),
-            "data_dir": str(work / "sessions"),
-            "report_dir": str(work / "reports"),
-            "record_sessions": False,
-            "publish_markers": False,
-        },
+        "calibration_node": data_params(work, record_sessions=False, publish_markers=False),
     }
-    own = not rclpy.ok()
-    if own:
-        rclpy.init()
-    graph = SimGraph(time_scale=TIME_SCALE, params=params, log_dir=work / "logs",
-                     error_budget=budget)  # fmt: skip
-    ros = spinner = client_node = None
-    try:
-        graph.start()
-        graph.wait_ready(timeout=120.0)
-        ros = RosHarness("reanchor_test", use_sim_time=True)
-        temps = ros.collect(Temperature, "/xyt/sim/temperature", 10)
-        client_node = Node("reanchor_test_client", context=ros.context)
-        spinner = Spinner(client_node)
-        yield ros, CalibrationClient(client_node), temps, graph
-    finally:
-        if spinner is not None:
-            spinner.stop()
-            client_node.destroy_node()
-        if ros is not None:
-            ros.close()
-        graph.stop()
-        if own and rclpy.ok():
-            rclpy.shutdown()
+    with calibration_graph(work, "reanchor", params, time_scale=TIME_SCALE,
+                           error_budget=budget) as g:  # fmt: skip
+        temps = g.ros.collect(Temperature, "/xyt/sim/temperature", 10)
+        yield g.ros, g.client, temps, g.graph
 
 
 def run(client, kind, timeout=300.0, **fields):

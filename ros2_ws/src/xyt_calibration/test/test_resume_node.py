@@ -16,16 +16,12 @@ import pytest
 
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
-import rclpy  # noqa: E402
 from action_msgs.msg import GoalStatus  # noqa: E402
-from rclpy.node import Node  # noqa: E402
+from calibration_graph import calibration_graph, data_params  # noqa: E402
 from xyt_calibration.demo import read_truth  # noqa: E402
-from xyt_calibration.self_calib import CalibrationClient  # noqa: E402
-from xyt_calibration.sim_graph import SimGraph  # noqa: E402
-from xyt_common.rclpy_fixes import Spinner  # noqa: E402
 from xyt_core.dataset import DatasetWriter, read_dataset  # noqa: E402
 from xyt_core.sequences import self_calibration_poses  # noqa: E402
-from xyt_testing.ros import RosHarness, wait_for, wait_future  # noqa: E402
+from xyt_testing.ros import wait_for, wait_future  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -37,41 +33,13 @@ GOAL = dict(poses=POSES, theta_step=STEP, seed=2, apply=False)
 def sim(tmp_path_factory):
     work = tmp_path_factory.mktemp("resume_node")
     params = {
-        "calibration_node": {
-            "store_dir": str(work / "calibration"),
-            "data_dir": str(work / "sessions"),
-            "report_dir": str(work / "reports"),
-            "record_sessions": False,
-            "vision_timeout": 4.0,
-            "move_timeout": 30.0,
-        }
+        "calibration_node": data_params(
+            work, record_sessions=False, vision_timeout=4.0, move_timeout=30.0
+        )
     }
-    own = not rclpy.ok()
-    if own:
-        rclpy.init()
-    graph = SimGraph(time_scale=4.0, params=params, log_dir=work / "logs")
-    ros = spinner = None
-    try:
-        graph.start()
-        graph.wait_ready(timeout=120.0)
-        ros = RosHarness("resume_node_test", use_sim_time=True)
-        client_node = Node("resume_node_test_client", context=ros.context)
-        spinner = Spinner(client_node)
-        yield {
-            "client": CalibrationClient(client_node),
-            "truth": read_truth(ros.node),
-            "work": work,
-            "graph": graph,
-        }
-    finally:
-        if spinner is not None:
-            spinner.stop()
-            client_node.destroy_node()
-        if ros is not None:
-            ros.close()
-        graph.stop()
-        if own and rclpy.ok():
-            rclpy.shutdown()
+    with calibration_graph(work, "resume_node", params) as g:
+        yield {"client": g.client, "truth": read_truth(g.ros.node), "work": work,
+               "graph": g.graph}  # fmt: skip
 
 
 def _run(sim, kind, **fields):

@@ -1,0 +1,69 @@
+"""The simulated calibration graph with a test client, for this package's DDS tests.
+
+`calibration_graph` starts `SimGraph` (sim_stage, sim_camera, vision_node,
+calibration_node as processes), waits until it serves, and gives a sim-time
+`RosHarness` and a `CalibrationClient` on its own node and single-threaded spinner
+(as self_calib has it); everything is stopped on exit, whatever happened.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.node import Node
+from xyt_calibration.self_calib import CalibrationClient
+from xyt_calibration.sim_graph import SimGraph
+from xyt_common.rclpy_fixes import Spinner
+from xyt_testing.ros import RosHarness
+
+
+@dataclass
+class RunningGraph:
+    graph: SimGraph
+    ros: RosHarness
+    client: CalibrationClient
+
+
+def data_params(work: Path, **extra: Any) -> dict[str, Any]:
+    """calibration_node's data folders under `work`, plus `extra` parameters."""
+    return {
+        "store_dir": str(work / "calibration"),
+        "data_dir": str(work / "sessions"),
+        "report_dir": str(work / "reports"),
+        **extra,
+    }
+
+
+@contextmanager
+def calibration_graph(
+    work: Path, name: str, params: dict[str, dict[str, Any]], *, time_scale: float = 4.0,
+    **graph_kwargs: Any,
+) -> Iterator[RunningGraph]:  # fmt: skip
+    """The graph with `params` per node (logs in work/logs), its harness and client."""
+    own = not rclpy.ok()
+    if own:
+        rclpy.init()  # SimGraph.wait_ready spins on the default context's executor
+    graph = SimGraph(time_scale=time_scale, params=params, log_dir=work / "logs", **graph_kwargs)
+    ros = spinner = client_node = None
+    try:
+        graph.start()
+        graph.wait_ready(timeout=120.0)
+        ros = RosHarness(f"{name}_test", use_sim_time=True)
+        client_node = Node(f"{name}_test_client", context=ros.context)
+        spinner = Spinner(client_node)
+        yield RunningGraph(graph, ros, CalibrationClient(client_node))
+    finally:
+        if spinner is not None:
+            spinner.stop()
+        if client_node is not None:
+            client_node.destroy_node()
+        if ros is not None:
+            ros.close()
+        graph.stop()
+        if own and rclpy.ok():
+            rclpy.shutdown()
