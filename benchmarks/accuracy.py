@@ -181,17 +181,8 @@ def drift_figures(args: argparse.Namespace) -> dict[str, float]:
         run("classical", measurements=300 if args.quick else 1081, apply=True)
         cold_t = temps[-1] if temps else nan
         out["cold_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
-        from rcl_interfaces.msg import Parameter as ParameterMsg
-        from rcl_interfaces.msg import ParameterType, ParameterValue
-        from rcl_interfaces.srv import SetParameters
-        from xyt_common.requests import wait_future
-
-        setter = node.create_client(SetParameters, "/sim_stage/set_parameters")
-        if not setter.wait_for_service(timeout_sec=30.0):
-            raise RuntimeError("sim_stage's set_parameters service is not there")
-        value = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=True)
-        request = SetParameters.Request(parameters=[ParameterMsg(name="warmup_now", value=value)])
-        wait_future(setter.call_async(request), 30.0, "warmup_now")
+        if not set_parameter(parameter_client(node, "sim_stage"), "warmup_now", True):
+            raise RuntimeError("sim_stage refused warmup_now")
         deadline = time.monotonic() + 2 * 600.0 / args.time_scale + 60.0
         while not (temps and temps[-1] - cold_t >= 0.99) and time.monotonic() < deadline:
             time.sleep(0.5)  # a benchmark: waits for the simulated warm-up to end
@@ -222,6 +213,25 @@ def drift_figures(args: argparse.Namespace) -> dict[str, float]:
     return out
 
 
+def parameter_client(node: object, target: str) -> object:
+    """A client of `target` node's set_parameters service."""
+    from rcl_interfaces.srv import SetParameters
+
+    return node.create_client(SetParameters, f"/{target}/set_parameters")
+
+
+def set_parameter(client: object, name: str, value: object) -> bool:
+    """Set one parameter through a set_parameters client (re-sent after 5 s, 30 s at most);
+    whether the node took it."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    from xyt_common.requests import call_service
+
+    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+    got = call_service(client, request, timeout=30.0, what=f"set {name}", resend_after=5.0)
+    return bool(got.results) and got.results[0].successful
+
+
 class ErrorModelSwitch:
     """Sets calibration_node's error_model parameter before the steps of ERROR_MODEL_BEFORE."""
 
@@ -230,28 +240,13 @@ class ErrorModelSwitch:
         self.log: list[str] = []
 
     def attach(self, node: object) -> None:
-        from rcl_interfaces.srv import SetParameters
-
-        self.client = node.create_client(SetParameters, "/calibration_node/set_parameters")
+        self.client = parameter_client(node, "calibration_node")
 
     def before(self, step: str) -> None:
         value = ERROR_MODEL_BEFORE.get(step)
         if value is None or self.client is None:
             return
-        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-        from rcl_interfaces.srv import SetParameters
-        from xyt_common.requests import call_service
-
-        request = SetParameters.Request()
-        request.parameters = [
-            Parameter(
-                name="error_model",
-                value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value),
-            )
-        ]
-        got = call_service(self.client, request, timeout=30.0, what="set_parameters",
-                           resend_after=5.0)  # fmt: skip
-        ok = bool(got.results) and got.results[0].successful
+        ok = set_parameter(self.client, "error_model", value)
         self.log.append(f"{step}: error_model = {value} ({'set' if ok else 'REFUSED'})")
 
 

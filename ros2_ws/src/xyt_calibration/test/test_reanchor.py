@@ -17,9 +17,8 @@ pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts
 
 from action_msgs.msg import GoalStatus  # noqa: E402
 from calibration_graph import calibration_graph, data_params  # noqa: E402
-from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
-from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Temperature  # noqa: E402
 from xyt_interfaces.msg import DriftEstimate  # noqa: E402
@@ -82,9 +81,7 @@ def test_reanchor_after_a_1_kelvin_warm_up_restores_move_tool_tip(sim):
     assert temps and temps[-1].temperature == pytest.approx(REF_C, abs=1e-6)
     assert not cold.drift_compensated
 
-    warm_up = ParameterMsg(
-        name="warmup_now", value=ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=True)
-    )
+    warm_up = Parameter("warmup_now", value=True).to_parameter_msg()
     response = ros.call(SetParameters, "/sim_stage/set_parameters",
                         SetParameters.Request(parameters=[warm_up]))  # fmt: skip
     assert response.results[0].successful, response.results[0].reason
