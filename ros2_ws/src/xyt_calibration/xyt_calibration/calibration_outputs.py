@@ -27,7 +27,7 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 from xyt_common.calibration_msg import calibration_to_msg
 from xyt_core.calibration_store import Calibration
-from xyt_core.drift import DRIFT_COMPONENTS
+from xyt_core.drift import DRIFT_COMPONENTS, length_and_sigma
 from xyt_core.kinematics import CameraParameters, JointLimits, image_to_robot, tool_tip_position
 from xyt_core.session import CalibrationState, SessionEvents, camera_of, kinematics_of
 from xyt_core.urdf import DRIVER_LIMITS, calibration_urdf
@@ -106,10 +106,7 @@ class Outputs(SessionEvents):
         msg.offset = [float(v) for v in obs.offset]
         msg.covariance = [float(v) for row in obs.covariance for v in row]
         cov = np.asarray(obs.covariance, dtype=float)
-        d = np.asarray(obs.offset[:2], dtype=float)
-        msg.tool_drift_m = float(np.hypot(*d))
-        unit = d / msg.tool_drift_m if msg.tool_drift_m > 0 else np.array([1.0, 0.0])
-        msg.tool_drift_sigma_m = float(np.sqrt(unit @ cov[:2, :2] @ unit))
+        msg.tool_drift_m, msg.tool_drift_sigma_m = length_and_sigma(obs.offset[:2], cov[:2, :2])
         msg.image_drift_px = float(np.hypot(*obs.offset[2:]))
         msg.tip_shift_m = result.tip_shift_m if result is not None else math.nan
         msg.tip_shift_sigma_m = result.tip_shift_sigma_m if result is not None else math.nan

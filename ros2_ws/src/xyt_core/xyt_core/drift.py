@@ -58,6 +58,7 @@ __all__ = [
     "apply_offset",
     "design_reanchor",
     "estimate_reanchor",
+    "length_and_sigma",
 ]
 
 DRIFT_COMPONENTS = ("tool_x_m", "tool_y_m", "u0_px", "v0_px")
@@ -159,6 +160,14 @@ class ReanchorResult:
         return j @ self.covariance @ j.T
 
 
+def length_and_sigma(vector: ArrayLike, covariance: ArrayLike) -> tuple[float, float]:
+    """|v| of a 2-vector and its σ along v (along x when v = 0), from v's 2×2 covariance."""
+    v = np.asarray(vector, dtype=float)
+    length = float(np.hypot(*v))
+    unit = v / length if length > 0 else np.array([1.0, 0.0])
+    return length, float(math.sqrt(unit @ np.asarray(covariance, dtype=float) @ unit))
+
+
 def apply_offset(base: Mapping[str, float], offset: Sequence[float]) -> dict[str, float]:
     """The calibration's seven parameters with a drift δ applied (L, τ from the tool vector
     L (cos τ, sin τ) + d; u0, v0 + δw0)."""
@@ -215,11 +224,8 @@ def estimate_reanchor(
     delta = cov @ np.einsum("nki,nkl,nl->i", jac, inv, r)
     after = r - jac @ delta
     lam = float(cam.scale)
-    d = delta[:2]
-    tool = float(np.hypot(*d))
-    unit = d / tool if tool > 0 else np.array([1.0, 0.0])
-    w0 = float(np.hypot(*delta[2:]))
-    unit_w = delta[2:] / w0 if w0 > 0 else np.array([1.0, 0.0])
+    tool, tool_sigma = length_and_sigma(delta[:2], cov[:2, :2])
+    w0, w0_sigma = length_and_sigma(delta[2:], cov[2:, 2:])
     j_ref = _design_matrix(np.array([reference_theta]), kin, cam)[0]
     shift = j_ref @ delta
     s_unit = shift / max(float(np.hypot(*shift)), 1e-300)
@@ -229,9 +235,9 @@ def estimate_reanchor(
         offset=delta,
         covariance=cov,
         tool_drift_m=tool,
-        tool_drift_sigma_m=float(math.sqrt(unit @ cov[:2, :2] @ unit)),
+        tool_drift_sigma_m=tool_sigma,
         image_drift_px=w0,
-        image_drift_sigma_px=float(math.sqrt(unit_w @ cov[2:, 2:] @ unit_w)),
+        image_drift_sigma_px=w0_sigma,
         tip_shift_m=float(np.hypot(*shift)) * lam,
         tip_shift_sigma_m=math.sqrt(shift_var) * lam,
         delta_length_m=params["length"] - float(base["length"]),
