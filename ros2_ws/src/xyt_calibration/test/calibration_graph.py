@@ -19,7 +19,8 @@ from rclpy.node import Node
 from xyt_calibration.self_calib import CalibrationClient
 from xyt_calibration.sim_graph import SimGraph
 from xyt_common.rclpy_fixes import Spinner
-from xyt_testing.ros import RosHarness
+from xyt_testing.ros import RosHarness, wait_future
+from xyt_testing.wait import WaitTimeout
 
 
 @dataclass
@@ -67,3 +68,24 @@ def calibration_graph(
         graph.stop()
         if own and rclpy.ok():
             rclpy.shutdown()
+
+
+def warm_up(client: CalibrationClient, kind: str, tries: int = 6, **refused: Any) -> None:
+    """Round-trip a goal the node refuses (`refused` fields) until one is answered.
+
+    A fresh action client's first goal response can be lost while the server has not yet
+    discovered the client's response reader (docs/development.md); a goal that must not
+    be sent twice (one that moves the stages) goes after this. A refused goal is safe to
+    send again.
+    """
+    action = client.clients[kind]
+    assert action.wait_for_server(timeout_sec=120.0), f"no {kind} action server"
+    for _ in range(tries):
+        try:
+            handle = wait_future(action.send_goal_async(client.goal(kind, **refused)), 10.0,
+                                 f"{kind} warm-up goal response")  # fmt: skip
+        except WaitTimeout:
+            continue
+        wait_future(handle.get_result_async(), 60.0, f"{kind} warm-up result")
+        return
+    raise AssertionError(f"no answer to {tries} {kind} warm-up goals")
