@@ -29,8 +29,14 @@ calibration as the design's prior: a self-calibration designed for the paper
 protocol's σ (its predicted σ, ``design.paper_self_calibration_design``, the design's
 own noise model; one-step servo), the most precise classical design within 60 bench
 seconds, and the classical design asked for the paper protocol's σ within 60 s
-(refused before any motion: σ_L ≥ sλ/√N). Per method, `designed` holds `bench_s` (the node's clock,
-first move to last frame), `frames`, `frames_per_pose`, `predicted_sigma`,
+(refused before any motion: σ_L ≥ sλ/√N). `classical.floor_within_60_s` is what no
+classical design of 60 bench seconds can beat (``design.sigma_floor`` for the
+``camera_frames_within(60)`` frames the camera takes at 7.5 frames/s, settled or on the
+fly): `frames` and `sigma_ratio_floor` (floor over the paper preset's predicted σ; a
+ratio > 1 makes "every ratio ≤ 1 within 60 s" unreachable for any design, and
+`targets.classical_sigma_ratio_le_1_reachable_within_60_s` says so; τ's floor does not
+depend on λ). Per method, `designed` holds `bench_s` (the node's clock, first move to
+last frame), `frames`, `frames_per_pose`, `predicted_sigma`,
 `predicted_bench_s`, `sigma` and `sigma_ratio` (achieved σ over the paper run's σ,
 per parameter), `predicted_sigma_ratio` (the design's over the preset's) and
 `error_over_sigma`; the paper runs get their `bench_s` and
@@ -50,7 +56,12 @@ import tempfile
 from pathlib import Path
 
 from xyt_calibration.demo import DemoConfig, encoder_frame_truth, run_demo, summary_lines
-from xyt_core.design import paper_classical_design, paper_self_calibration_design
+from xyt_core.design import (
+    camera_frames_within,
+    paper_classical_design,
+    paper_self_calibration_design,
+    sigma_floor,
+)
 from xyt_core.kinematics import PAPER_CAMERA, PAPER_SELF_CALIBRATION
 
 #: the paper protocols' predicted σ on the simulator (sim.yaml's truth is the paper's)
@@ -231,6 +242,13 @@ def main(argv=None):
     refusal = refused.result.message if refused is not None and not refused.ok else None
     print(f"classical designed for the preset's sigma within 60 bench s: {refusal or 'met'}")
     out["classical"]["designed_at_paper_sigma_within_60_s"] = refusal
+    floor = _floor_within(60.0)
+    print(
+        f"classical floor within 60 bench s ({floor['frames']} camera frames, any design): "
+        + ", ".join(f"{n} {r:.3f}" for n, r in floor["sigma_ratio_floor"].items())
+        + " of the preset's sigma"
+    )
+    out["classical"]["floor_within_60_s"] = floor
     self_d, cla_d = out["self"]["designed"], out["classical"]["designed"]
     out["targets"] = {
         "self_sim_s_under_180": out.get("self", {}).get("sim_s", math.inf) < 180.0,
@@ -243,6 +261,9 @@ def main(argv=None):
         "self_designed_frames_per_pose_le_2": self_d.get("frames_per_pose", math.inf) <= 2.0,
         "classical_designed_bench_s_le_60": cla_d.get("bench_s", math.inf) <= 60.0,
         "classical_designed_sigma_ratio_le_1": _ratios_le_1(cla_d),
+        "classical_sigma_ratio_le_1_reachable_within_60_s": all(
+            r <= 1.0 for r in floor["sigma_ratio_floor"].values()
+        ),
     }
     print("targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in
                                   out["targets"].items()))  # fmt: skip
@@ -250,6 +271,15 @@ def main(argv=None):
     protocol = ("scale", "self", "classical", "validate-self", "validate-classical")
     paper_ok = all(steps.get(n) is not None and steps[n].ok for n in protocol)
     return 0 if paper_ok else 1
+
+
+def _floor_within(bench_s):
+    """What no classical design within `bench_s` can beat, over the preset's σ."""
+    frames = camera_frames_within(bench_s)
+    floor = sigma_floor("classical", PAPER_SELF_CALIBRATION, PAPER_CAMERA, frames=frames)
+    preset = PRESET_SIGMA["classical"]
+    return {"frames": frames, "sigma_floor": floor,
+            "sigma_ratio_floor": {n: floor[n] / preset[n] for n in floor}}  # fmt: skip
 
 
 def _ratios_le_1(entry):

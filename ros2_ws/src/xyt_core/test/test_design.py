@@ -8,11 +8,13 @@ from xyt_core.design import (
     DESIGN_NOISE,
     BenchTiming,
     DesignError,
+    camera_frames_within,
     design_classical,
     design_self_calibration,
     paper_classical_design,
     paper_self_calibration_design,
     predict_classical,
+    sigma_floor,
     sigma_ratio,
 )
 from xyt_core.identification import identify_classical, identify_self_calibration
@@ -227,3 +229,60 @@ def test_design_poses_follow_the_visiting_order():
     summary = design.to_dict()
     assert summary["points"] == 30 and summary["theta_levels"] == 3
     assert summary["predicted_sigma"] == design.sigma
+
+
+def test_sigma_floor_bounds_every_design_of_as_many_frames():
+    rng = np.random.default_rng(5)
+    floor = sigma_floor("classical", PRIOR, CAMERA, frames=100)
+    # the paper's squares, a greedy design and random field points of 100 frames
+    squares = paper_classical_design(PRIOR, CAMERA, measurements=100)
+    greedy = design_classical(PRIOR, CAMERA, n_points=100, grid=(9, 7), theta_levels_options=(3,))
+    two_frames = paper_classical_design(PRIOR, CAMERA, measurements=50, frames=2)
+    u = rng.uniform(100, IMAGE_WIDTH_PX - 100, 100)
+    v = rng.uniform(100, IMAGE_HEIGHT_PX - 100, 100)
+    theta = rng.uniform(0, 2 * math.pi, 100)
+    from xyt_core.kinematics import joints_for_image_point
+
+    x, y = joints_for_image_point(np.stack([u, v], -1), theta, PRIOR, CAMERA)
+    random = predict_classical(x, y, theta, PRIOR, CAMERA)
+    for cov in (squares.covariance, greedy.covariance, two_frames.covariance, random):
+        for k, name in enumerate(floor):
+            assert math.sqrt(cov[k, k]) >= floor[name] * (1 - 1e-9), name
+    # sigma_L's floor is the known s lambda / sqrt(N), and the paper's 1081 points sit on it
+    s = math.hypot(DESIGN_NOISE.centroid_sigma_px, DESIGN_NOISE.joint_sigma_m / CAMERA.scale)
+    assert floor["length"] == pytest.approx(s * CAMERA.scale / 10.0, rel=0.01)
+    preset = paper_classical_design(PRIOR, CAMERA)
+    at_1081 = sigma_floor("classical", PRIOR, CAMERA, frames=1081)
+    assert preset.sigma["length"] == pytest.approx(at_1081["length"], rel=0.01)
+    # self: 72 evenly spaced poses are on the floor of L (one frame each)
+    self_floor = sigma_floor("self", PRIOR, CAMERA, frames=72)
+    paper_self = paper_self_calibration_design(PRIOR, CAMERA)
+    assert paper_self.sigma["length"] == pytest.approx(self_floor["length"], rel=0.01)
+    assert all(paper_self.sigma[n] >= self_floor[n] * (1 - 1e-9) for n in self_floor)
+    with pytest.raises(ValueError, match="frames"):
+        sigma_floor("classical", PRIOR, CAMERA, frames=0)
+    with pytest.raises(ValueError, match="method"):
+        sigma_floor("scale", PRIOR, CAMERA, frames=10)
+
+
+def test_the_camera_rate_makes_the_paper_sigma_unreachable_in_60_s():
+    # 60 s at 7.5 frames/s: 451 frames, settled or on the fly; tau's floor is above the
+    # paper protocol's sigma (and L's, with lambda known), whatever the design
+    assert camera_frames_within(60.0) == 451
+    assert camera_frames_within(0.0) == 1
+    with pytest.raises(ValueError):
+        camera_frames_within(-1.0)
+    preset = paper_classical_design(PRIOR, CAMERA)
+    floor = sigma_floor("classical", PRIOR, CAMERA, frames=451)
+    assert floor["tau"] / preset.sigma["tau"] == pytest.approx(1.055, abs=0.01)
+    assert floor["length"] / preset.sigma["length"] == pytest.approx(1.544, abs=0.01)
+    with pytest.raises(DesignError, match="No design can meet it within 60 bench s") as info:
+        design_classical(PRIOR, CAMERA, target_sigma=preset.sigma, max_bench_s=60.0,
+                         grid=(9, 7), theta_levels_options=(3,))  # fmt: skip
+    assert set(info.value.floor) == set(preset.sigma)
+    assert "451 frames" in str(info.value) and "tau >=" in str(info.value)
+    # a target only the search misses (not the camera) does not blame the camera
+    with pytest.raises(DesignError) as info:
+        design_classical(PRIOR, CAMERA, target_sigma={"gamma": 4e-5}, max_bench_s=10.0,
+                         grid=(9, 7), theta_levels_options=(3,))  # fmt: skip
+    assert info.value.floor == {} and "No design can" not in str(info.value)

@@ -299,6 +299,24 @@ def test_unreachable_target_sigma_is_refused_before_any_motion(bench):
     assert rig.moves == 0 and s.dataset_path == "" and s.partial is None
 
 
+def test_a_sigma_the_camera_rate_excludes_is_refused_as_such(bench):
+    # the paper protocol's sigma within 60 bench s: 451 camera frames cannot reach tau
+    from xyt_core.design import paper_classical_design
+    from xyt_core.kinematics import KinematicParameters
+
+    state, session, _ = bench
+    with_prior(state)
+    preset = paper_classical_design(KinematicParameters(TRUE.gamma, TRUE.length, TRUE.tau), CAMERA)
+    rig = ClockedRig()
+    request = ClassicalRequest(
+        design=DESIGN_OPTIMAL, max_bench_s=60.0, target_sigma=tuple(preset.sigma.items())
+    )
+    with pytest.raises(Refused, match=r"^no design within 60 bench s can \(") as refused:
+        session("classical", rig).run(run_classical, request)
+    assert "tau >=" in str(refused.value) and "best achievable sigma" in str(refused.value)
+    assert rig.moves == 0
+
+
 def test_design_requests_that_cannot_run_are_refused(bench):
     state, session, _ = bench
     with pytest.raises(Refused, match="needs an active calibration"):

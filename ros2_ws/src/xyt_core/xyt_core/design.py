@@ -28,7 +28,11 @@ the same way, so ``sigma_ratio`` compares a design with them.
 
 A bound worth knowing: ∂w/∂L is a unit vector over λ at every classical point, so
 σ_L ≥ s λ / √N for any design (s the per-axis image noise); the paper's 1081 points
-sit on it, and no design with fewer settled points matches their σ_L. No ROS import.
+sit on it, and no design with fewer settled points matches their σ_L. ``sigma_floor``
+generalises it to every parameter and to any design of N camera frames, settled or
+taken on the fly, and ``camera_frames_within`` says how many frames a bench budget
+holds at the camera's rate: a target below the floor is refused as physics, not as a
+shortfall of the search (the message says so). No ROS import.
 """
 
 from __future__ import annotations
@@ -84,6 +88,8 @@ __all__ = [
     "predict_self_calibration",
     "self_calibration_candidates",
     "self_calibration_information",
+    "camera_frames_within",
+    "sigma_floor",
     "sigma_ratio",
 ]
 
@@ -96,12 +102,23 @@ _MET = 1.0 + 1e-9
 
 
 class DesignError(ValueError):
-    """No reachable design meets the requested σ; `best_sigma` is the best achievable."""
+    """No reachable design meets the requested σ; `best_sigma` is the best achievable.
 
-    def __init__(self, message: str, best_sigma: Mapping[str, float], points: int) -> None:
+    `floor`: when the bench budget alone excludes the target, ``sigma_floor`` of the
+    frames the budget holds (empty otherwise).
+    """
+
+    def __init__(
+        self,
+        message: str,
+        best_sigma: Mapping[str, float],
+        points: int,
+        floor: Mapping[str, float] | None = None,
+    ) -> None:
         super().__init__(message)
         self.best_sigma = dict(best_sigma)
         self.points = points
+        self.floor = dict(floor or {})
 
 
 # --- candidates ---------------------------------------------------------------------------------
@@ -578,7 +595,11 @@ def _family(
     if met is None:
         met = target is None or bool(np.all(s <= target * _MET))
     met = met and (max_bench_s is None or bench_s <= max_bench_s)
-    ratio = np.where(np.isfinite(target), s / target, 0.0) if target is not None else s
+    if target is None:
+        ratio = s
+    else:
+        finite = np.isfinite(target)
+        ratio = np.divide(s, target, out=np.zeros_like(s), where=finite)
     return {**meta, "frames": frames, "x": x, "y": y, "theta": theta, "covariance": cov,
             "sigma": sigma, "sigma_over_target": ratio, "met": met, "bench_s": bench_s,
             "points": int(np.size(x))}  # fmt: skip
@@ -644,6 +665,98 @@ def _count_search(
             return most_that_fit()
         n += step(n)
     return best
+
+
+# --- what no design can beat -------------------------------------------------------------------
+
+
+def camera_frames_within(bench_s: float, timing: BenchTiming | None = None) -> int:
+    """The most camera frames `bench_s` seconds hold at the camera's rate (no move, no settle).
+
+    A frame every `timing.frame_period_s` (1/7.5 s): the count no sequence within the
+    budget can exceed, settled or taken during continuous motion.
+    """
+    timing = timing or BenchTiming()
+    if not (bench_s >= 0 and math.isfinite(bench_s)):
+        raise ValueError(f"bench_s must be finite and >= 0, got {bench_s}")
+    return int(math.floor(bench_s / timing.frame_period_s + 1e-9)) + 1
+
+
+def sigma_floor(
+    method: str,
+    prior: KinematicParameters,
+    camera: CameraParameters,
+    noise: NoiseModel = DESIGN_NOISE,
+    *,
+    frames: int,
+    limits: JointLimits | None = None,
+    target_px: tuple[float, float] = IMAGE_CENTRE_PX,
+) -> dict[str, float]:
+    """A lower bound on each parameter's σ for every design of `frames` camera frames in all.
+
+    For F = Σ_i F_i, (F⁻¹)_jj ≥ 1/F_jj; a measurement of k frames has at most k times
+    the information of the best one-frame measurement (its image covariance
+    A + B/k ⪰ (A + B)/k), and a frame taken during motion no more than a settled one.
+    So σ_j ≥ 1/√(frames · max_i F_i,jj), the max over a dense candidate grid
+    (self: Θ every 0.5°; classical: 33 × 25 image points × 72 Θ levels, within
+    `limits` and the field). Nothing is assumed about the poses, their count or order.
+    """
+    if frames < 1:
+        raise ValueError(f"frames must be >= 1, got {frames}")
+    if method == "self":
+        names: tuple[str, ...] = SELF_PARAMETER_NAMES
+        x, y, t = self_calibration_candidates(
+            prior, camera, target_px=target_px, limits=limits, step=math.radians(0.5)
+        )
+        whitened = self_calibration_information(x, y, t, prior, camera, noise, 1)
+    elif method == "classical":
+        names = CLASSICAL_PARAMETER_NAMES
+        x, y, t = classical_candidates(prior, camera, theta_levels=72, limits=limits)
+        whitened = classical_information(x, y, t, prior, camera, noise, 1)
+    else:
+        raise ValueError(f"method must be 'self' or 'classical', got {method!r}")
+    per_point = np.einsum("kip,kip->kp", whitened, whitened)[:, : len(names)]
+    most = per_point.max(axis=0)
+    with np.errstate(divide="ignore"):
+        floor = 1.0 / np.sqrt(frames * most)
+    return {n: float(f) for n, f in zip(names, floor, strict=True)}
+
+
+def _budget_floor(
+    method: str,
+    prior: KinematicParameters,
+    camera: CameraParameters,
+    noise: NoiseModel,
+    timing: BenchTiming,
+    limits: JointLimits | None,
+    target_px: tuple[float, float],
+    names: tuple[str, ...],
+    target: np.ndarray | None,
+    max_bench_s: float | None,
+    error: DesignError,
+) -> DesignError:
+    """`error`, told when the bench budget alone (camera frames) excludes the target."""
+    if target is None or max_bench_s is None:
+        return error
+    frames = camera_frames_within(max_bench_s, timing)
+    floor = sigma_floor(
+        method, prior, camera, noise, frames=frames, limits=limits, target_px=target_px
+    )
+    below = [
+        f"{n} >= {_describe(n, floor[n])}"
+        for n, t in zip(names, target, strict=True)
+        if math.isfinite(t) and floor[n] > t * _MET
+    ]
+    if not below:
+        return error
+    return DesignError(
+        f"{error}. No design can meet it within {max_bench_s:g} bench s: the camera takes at "
+        f"most {frames} frames in that time, and with {frames} frames every design has "
+        + ", ".join(below),
+        error.best_sigma,
+        error.points,
+        floor,
+    )
 
 
 # --- self-calibration -------------------------------------------------------------------------
@@ -784,7 +897,8 @@ def design_self_calibration(
     best = _pick("self", names, families, target, n_points, max_points, max_bench_s,
                  reference)  # fmt: skip
     if "error" in best:
-        raise best["error"]
+        raise _budget_floor("self", prior, camera, noise, timing, limits, target_px, names,
+                            target, max_bench_s, best["error"])  # fmt: skip
     return Design(
         method="self",
         label="designed",
@@ -992,7 +1106,9 @@ def design_classical(
     best = _pick("classical", names, families, target, n_points, max_points, max_bench_s,
                  reference)  # fmt: skip
     if "error" in best:
-        raise best["error"]
+        raise _budget_floor("classical", prior, camera, noise, timing, limits,
+                            IMAGE_CENTRE_PX, names, target, max_bench_s,
+                            best["error"])  # fmt: skip
     w = robot_to_image(tool_tip_position(best["x"], best["y"], best["theta"], prior), camera)
     return Design(
         method="classical",

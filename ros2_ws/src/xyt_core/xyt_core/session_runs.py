@@ -304,8 +304,12 @@ def _designed(session: CalibrationSession, method: str, req: Any, count: int, de
         if not exc.best_sigma:
             raise Refused(f"no {method} design: {exc}") from exc
         best = ", ".join(f"{n} {v:.3g}" for n, v in exc.best_sigma.items())
-        # the best achievable first: a goal's message is bounded
-        raise Refused(f"best achievable sigma {best} (rad, m, px): {exc}") from exc
+        # what no design can beat, then the best achievable: a goal's message is bounded
+        floor = ", ".join(
+            f"{n} >= {v:.3g}" for n, v in exc.floor.items() if v > (target or {}).get(n, math.inf)
+        )
+        lead = f"no design within {req.max_bench_s:g} bench s can ({floor}); " if floor else ""
+        raise Refused(f"{lead}best achievable sigma {best} (rad, m, px): {exc}") from exc
     except (ValueError, TypeError) as exc:
         raise Refused(f"{method} design: {exc}") from exc
     session.progress(ProgressEvent("design", 0.0, predicted=tuple(design.sigma.items())))
