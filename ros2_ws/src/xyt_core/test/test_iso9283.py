@@ -9,6 +9,7 @@ from xyt_core.iso9283 import (
     iso9283_point,
     iso9283_repeatability,
     iso9283_summary,
+    rp_max_standard_error,
 )
 
 
@@ -66,3 +67,21 @@ def test_bad_input():
         iso9283_point((0, 0), np.array([[0.0, 0.0], [np.nan, 0.0]]))
     with pytest.raises(ValueError, match="2 commanded points but 1"):
         iso9283_summary(np.zeros((2, 2)), [np.zeros((3, 2))])
+
+
+def test_rp_standard_error_matches_the_scatter_of_repeated_validations():
+    rng = np.random.default_rng(3)
+    commanded = np.zeros((5, 2))
+
+    def validation():
+        return [rng.normal(0.0, 0.1e-6, (30, 2)) for _ in range(5)]
+
+    rps = [iso9283_summary(commanded, validation()).rp_max for _ in range(200)]
+    truth = float(np.std(rps, ddof=1))  # about 7 % of RP
+    estimates = [rp_max_standard_error(validation(), resamples=200, seed=k) for k in range(10)]
+    assert 0.04 < truth / float(np.mean(rps)) < 0.10
+    assert abs(float(np.mean(estimates)) / truth - 1.0) < 0.35
+    with pytest.raises(ValueError, match="resamples"):
+        rp_max_standard_error(validation(), resamples=1)
+    with pytest.raises(ValueError, match="no test points"):
+        rp_max_standard_error([])

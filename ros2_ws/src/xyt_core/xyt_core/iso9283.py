@@ -26,6 +26,7 @@ __all__ = [
     "iso9283_point",
     "iso9283_repeatability",
     "iso9283_summary",
+    "rp_max_standard_error",
 ]
 
 
@@ -134,3 +135,27 @@ def iso9283_summary(
         ap_mean=float(ap.mean()),
         rp_mean=float(rp.mean()),
     )
+
+
+def rp_max_standard_error(
+    attained: Sequence[np.ndarray] | np.ndarray, resamples: int = 1000, seed: int = 0
+) -> float:
+    """Standard error of the largest RP over the test points, by bootstrap over the cycles.
+
+    RP is itself an estimate (30 cycles: about 7 % for the largest of five points), so
+    two validations of the same stage differ by about 10 % by chance; this says how much
+    a difference between two models' RP must exceed to mean anything. Each point's
+    cycles are resampled with replacement `resamples` times (units of the inputs).
+    """
+    if resamples < 2:
+        raise ValueError(f"resamples must be >= 2, got {resamples}")
+    sets = [_attained(a) for a in attained]
+    if not sets:
+        raise ValueError("no test points")
+    rng = np.random.default_rng(seed)
+    out = np.empty(resamples)
+    for r in range(resamples):
+        out[r] = max(
+            iso9283_repeatability(a[rng.integers(0, a.shape[0], a.shape[0])]) for a in sets
+        )
+    return float(out.std(ddof=1))
