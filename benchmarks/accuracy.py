@@ -27,17 +27,23 @@ then the same test points are validated again: the classical model through its e
 model, the self model with the extended model's robot-frame terms. predicted_over_measured: per
 model, the mean over the test points of the predicted radial σ (Iso9283Point
 .predicted_sigma_m, plus the centroid noise the measurement adds, CENTROID_SIGMA_PX) over
-the measured RMS distance attained − target over every cycle. The test points are the
+the measured RMS distance attained − target over every cycle. `RP_difference_se_um`: the
+standard error of compensated − plain RP (bootstrap over the cycles,
+``iso9283.rp_max_standard_error``; RP of 30 cycles is itself ±7 %), and
+`RP_no_worse_within_2_se` the issue's "RP no worse than plain" read at that precision.
+The test points are the
 ISO 9283 plan's (Table IV), reached by inverse kinematics, none of them a pose any
 identification used: `test_point_distance_um` is, per model, the smallest joint-space
 distance from a test point's joints to any pose of the self-calibration or classical
 dataset at the same Θ.
 
     python benchmarks/accuracy.py [--error-budget bench] [--budget-seed 1] [--quick]
+                                  [--drift-only]
 
 `"drift"` (issue 11, `drift_figures`): a second graph on the same budget whose warm-up
 waits (ΔT = 0) until sim_stage's `warmup_now` is set after the calibration, then +1 K with
-a 60 s time constant (room cycle off): scale, classical calibration (apply), ISO 9283 of
+a 60 s time constant (room cycle off): scale, classical calibration (apply; error_model
+extended, EXTENDED_MEASUREMENTS on 12 squares, as the compensated step), ISO 9283 of
 the classical model cold, then after ΔT ≈ 1 K (``after_K``, from the simulator's
 temperature) plain (``plain_AP_um``) and after one Reanchor with apply
 (``reanchored_AP_um``; ``reanchor_bench_s``: the bench time model's seconds of its poses,
@@ -65,6 +71,8 @@ CENTROID_SIGMA_PX = 0.1
 ERROR_MODEL_BEFORE = {"classical-extended": "extended"}
 #: measurements of the extended model's classical calibration (12 squares, one Θ each)
 EXTENDED_MEASUREMENTS = 300
+#: calibration_node's error_model for the drift graph's classical calibration (drift_figures)
+DRIFT_ERROR_MODEL = "extended"
 #: error terms shown per step (SI keys of xyt_sim.truth.ErrorState.as_dict)
 SHOWN = ("delta_t_k", "camera_drift_x_m", "camera_drift_y_m", "tool_drift_x_m", "tool_drift_y_m")
 
@@ -178,7 +186,13 @@ def drift_figures(args: argparse.Namespace) -> dict[str, float]:
 
         cycles = 5 if args.quick else 30
         run("scale", repetitions=5, apply=True)
-        run("classical", measurements=300 if args.quick else 1081, apply=True)
+        # the model a cell would re-anchor: the extended one (the plain one's own error,
+        # 1.2 um cold on budget seed 2, would hide what the re-anchor restores)
+        if not set_parameter(parameter_client(node, "calibration_node"), "error_model",
+                             DRIFT_ERROR_MODEL):  # fmt: skip
+            raise RuntimeError(f"calibration_node refused error_model {DRIFT_ERROR_MODEL}")
+        out["error_model"] = DRIFT_ERROR_MODEL
+        run("classical", measurements=EXTENDED_MEASUREMENTS, apply=True)
         cold_t = temps[-1] if temps else nan
         out["cold_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
         if not set_parameter(parameter_client(node, "sim_stage"), "warmup_now", True):
@@ -290,6 +304,19 @@ def _test_point_distance_um(steps: dict, name: str) -> float:
     return best * 1e6
 
 
+def _rp_se_um(result: object) -> float:
+    """Bootstrap standard error [µm] of a validation's largest RP (`rp_max_m`), from its
+    attained positions (m in the robot frame, px in the image: scaled as rp_max_m is)."""
+    import numpy as np
+    from xyt_core.iso9283 import iso9283_repeatability, rp_max_standard_error
+
+    sets = [np.column_stack([p.attained_a, p.attained_b]) for p in result.points]
+    if not sets or any(len(a) < 2 for a in sets):
+        return math.nan
+    per_unit = result.rp_max_m / max(iso9283_repeatability(a) for a in sets)
+    return rp_max_standard_error(sets) * per_unit * 1e6
+
+
 def compensated_figures(steps: dict, out: dict) -> None:
     """Issue 11: `compensated` AP/RP and `predicted_over_measured` per model (module doc)."""
     out["compensated"], out["predicted_over_measured"] = {}, {}
@@ -310,6 +337,14 @@ def compensated_figures(steps: dict, out: dict) -> None:
             "RP_um": step.result.rp_max_m * 1e6 if ok else math.nan,
         }
         out["test_point_distance_um"][model] = _test_point_distance_um(steps, f"validate-{model}")
+        plain = steps.get(f"validate-{model}")
+        if ok and plain is not None and plain.ok:
+            # RP is an estimate too: "no worse" means within twice the difference's SE
+            se = math.hypot(_rp_se_um(plain.result), _rp_se_um(step.result))
+            out["compensated"][model]["RP_difference_se_um"] = se
+            out["compensated"][model]["RP_no_worse_within_2_se"] = bool(
+                step.result.rp_max_m * 1e6 <= plain.result.rp_max_m * 1e6 + 2.0 * se
+            )
         ratio = math.nan
         if ok:
             per_unit = 1.0 if step.result.frame == "robot" else lam
@@ -320,7 +355,9 @@ def compensated_figures(steps: dict, out: dict) -> None:
             ratio = (sum(predicted) / len(predicted)) / _rms_error_m(step.result, per_unit)
             print(
                 f"  {model:<9} AP {out['compensated'][model]['AP_um']:.3f} um, RP "
-                f"{out['compensated'][model]['RP_um']:.3f} um; predicted sigma per point "
+                f"{out['compensated'][model]['RP_um']:.3f} um (difference from plain's SE "
+                f"{out['compensated'][model].get('RP_difference_se_um', math.nan):.3f} um); "
+                "predicted sigma per point "
                 + ", ".join(f"{p.predicted_sigma_m * 1e6:.3f}" for p in step.result.points)
                 + f" um; predicted/measured {ratio:.2f}; nearest identification pose "
                 f"{out['test_point_distance_um'][model]:.1f} um"
@@ -338,7 +375,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--time-scale", type=float, default=4.0, help="simulated s per real s")
     parser.add_argument("--quick", action="store_true", help="24 poses, 300 measurements, 5 cycles")
     parser.add_argument("--workdir", type=Path, default=None)
+    parser.add_argument("--drift-only", action="store_true",
+                        help="only the drift graph (the `drift` key)")  # fmt: skip
     args = parser.parse_args(argv)
+    if args.drift_only:
+        drift = drift_figures(args)
+        print(json.dumps({"error_budget": args.error_budget, "budget_seed": args.budget_seed,
+                          "drift": drift}, allow_nan=True))  # fmt: skip
+        return 0 if math.isfinite(drift["reanchored_AP_um"]) else 1
     cycles = 5 if args.quick else 30
     config = DemoConfig(
         time_scale=args.time_scale,
