@@ -26,6 +26,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from xyt_common.node_runner import PARENT_ENV
 from xyt_common.processes import ExecutableNotFound, ros_args, stop_process
 from xyt_common.processes import executable_path as _executable_path
 
@@ -74,6 +75,8 @@ class SimGraph:
         self.log_dir = Path(log_dir) if log_dir else Path(tempfile.mkdtemp(prefix="xyt-sim-graph-"))
         self.env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         self.env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        # the nodes end when this process dies, however it dies (node_runner.watch_parent)
+        self.env.setdefault(PARENT_ENV, str(os.getpid()))
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
         self._logs: list[Any] = []
 

@@ -3,7 +3,10 @@
 One home for what each executable otherwise repeats: `--help` answered
 without a ROS graph, a node whose constructor refuses bad parameters ending
 start-up with exit code 2 and a one-line reason, a multi-threaded executor, and a
-clean shutdown on Ctrl-C or an external shutdown.
+clean shutdown on Ctrl-C or an external shutdown, and (opt-in, ``XYT_EXIT_WITH_PARENT``)
+on the death of the process that started it: a graph whose starter was killed
+(SIGTERM or SIGKILL of `self_calib --sim`, a benchmark or a test run) ends instead of
+burning the cores for nobody.
 
 Nodes whose callbacks never block (a timer and a subscription or two) spin on a
 single-threaded executor: in Jazzy's rclpy the multi-threaded executor costs
@@ -14,12 +17,73 @@ alone took 40 % of a core in sim_camera (measured; see docs/development.md).
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 #: exit code of a node that refused its parameters
 EXIT_BAD_PARAMETERS = 2
+#: environment variable: the PID whose death ends the node (set by whoever starts a graph)
+PARENT_ENV = "XYT_EXIT_WITH_PARENT"
+#: how often [s] the node looks for its starter
+PARENT_POLL_S = 1.0
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by another user
+        return True
+    return True
+
+
+def watch_parent(
+    on_orphaned: Callable[[], None], environ: Mapping[str, str] | None = None
+) -> threading.Thread | None:
+    """Call `on_orphaned` once the process named by ``XYT_EXIT_WITH_PARENT`` is gone.
+
+    Gone: the PID no longer exists, or it was our parent and we were re-parented (a
+    dead, unreaped parent still answers kill 0). A daemon thread polls every
+    PARENT_POLL_S (the death of a non-parent has no event to wait on). Without the
+    variable (a node started by hand or by launch) nothing is watched: None. A value
+    that is not a positive integer is ignored with a warning on stderr.
+    """
+    raw = (os.environ if environ is None else environ).get(PARENT_ENV, "")
+    if not raw:
+        return None
+    try:
+        pid = int(raw)
+        if pid <= 0:
+            raise ValueError
+    except ValueError:
+        print(f"ignoring {PARENT_ENV}={raw!r}: not a process id", file=sys.stderr)
+        return None
+    was_parent = os.getppid() == pid
+    stop = threading.Event()
+
+    def loop() -> None:
+        while True:
+            if not _alive(pid) or (was_parent and os.getppid() != pid):
+                on_orphaned()
+                return
+            if stop.wait(PARENT_POLL_S):
+                return
+
+    thread = threading.Thread(target=loop, name="watch-parent", daemon=True)
+    thread.start()
+    return thread
+
+
+def _interrupt_self() -> None:
+    """Ctrl-C to ourselves: the clean shutdown path (on_exit, stages stopped)."""
+    print(f"{PARENT_ENV}: the process that started this node is gone; shutting down",
+          file=sys.stderr)  # fmt: skip
+    os.kill(os.getpid(), signal.SIGINT)
 
 
 def parameter_help(parameters: Mapping[str, tuple[Any, ...]]) -> str:
@@ -73,6 +137,7 @@ def run_node(
         SingleThreadedExecutor() if single_threaded else MultiThreadedExecutor(num_threads=threads)
     )
     executor.add_node(node)
+    watch_parent(_interrupt_self)
     try:
         spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -24,6 +24,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from xyt_common import requests
+from xyt_common.node_runner import PARENT_ENV
 from xyt_common.processes import executable_path, ros_args, stop_process
 from xyt_common.rclpy_fixes import SafeActionClient, SideNode
 from xyt_common.ros_domain import claim_domain_id
@@ -217,7 +218,13 @@ class NodeProcess:
             cmd,
             stdout=self._log,
             stderr=subprocess.STDOUT,
-            env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
+            # the node ends if this test process dies (node_runner.watch_parent)
+            env={
+                **os.environ,
+                "PYTHONUNBUFFERED": "1",
+                PARENT_ENV: str(os.getpid()),
+                **(env or {}),
+            },  # fmt: skip
             start_new_session=True,
         )
 
