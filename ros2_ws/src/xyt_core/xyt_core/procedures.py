@@ -61,6 +61,7 @@ __all__ = [
     "locate_frame",
     "UnidirectionalRig",
     "zeta_from_jacobian",
+    "zeta_sigma_from_increments",
 ]
 
 
@@ -284,6 +285,25 @@ def zeta_from_jacobian(jacobian: np.ndarray) -> float:
     """Image direction of the X stage as zeta [rad]: J's first column is (1/lambda)(-cos, -sin)."""
     jac = np.asarray(jacobian, dtype=float)
     return math.atan2(-jac[1, 0], -jac[0, 0])
+
+
+def zeta_sigma_from_increments(joints: np.ndarray, pixels: np.ndarray) -> float:
+    """σ [rad] of ``zeta_from_jacobian(jacobian_from_increments(joints, pixels))``: the
+    least-squares covariance of J's first column (residual variance per image axis, from
+    the increments themselves) across its direction, over its length. NaN with too few
+    increments to estimate the residual."""
+    dq = np.diff(np.asarray(joints, dtype=float)[:, :2], axis=0)
+    dw = np.diff(np.asarray(pixels, dtype=float)[:, :2], axis=0)
+    if len(dq) <= 2:
+        return math.nan
+    sol, *_ = np.linalg.lstsq(dq, dw, rcond=None)
+    resid = dw - dq @ sol
+    var = float((resid**2).sum()) / (2 * (len(dq) - 2))  # per image axis
+    info = dq.T @ dq
+    if np.linalg.cond(info) > 1e12:
+        return math.nan
+    col_var = var * float(np.linalg.inv(info)[0, 0])  # of each component of J's first column
+    return math.sqrt(col_var) / float(np.linalg.norm(sol[0]))
 
 
 # -- self-calibration (II-B) ---------------------------------------------------------------

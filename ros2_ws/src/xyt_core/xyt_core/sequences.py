@@ -41,6 +41,7 @@ __all__ = [
     "ValidationMove",
     "ValidationPlan",
     "locate_robot_frame",
+    "probe_tool_vector",
     "classical_poses",
     "scale_from_path",
     "scale_increments",
@@ -313,6 +314,7 @@ class RobotFrameLocation:
     centre_u: float  # [px] rotation centre measured at the probe joints
     centre_v: float  # [px]
     scale: float  # [m/px] lambda used (given, or from the X move when not given)
+    pixels: tuple[tuple[float, float], ...] = ()  # [px] the probe poses' images, in order
 
 
 def locate_robot_frame(
@@ -347,5 +349,29 @@ def locate_robot_frame(
     p_centre = np.array([probe.x + probe.y * math.sin(gamma), probe.y * math.cos(gamma)])
     w0 = centre_a - rotation @ p_centre / lam
     return RobotFrameLocation(
-        zeta, float(w0[0]), float(w0[1]), float(centre_a[0]), float(centre_a[1]), lam
-    )
+        zeta, float(w0[0]), float(w0[1]), float(centre_a[0]), float(centre_a[1]), lam,
+        tuple((float(a), float(b)) for a, b in w),
+    )  # fmt: skip
+
+
+def probe_tool_vector(
+    location: RobotFrameLocation, displacement: np.ndarray | None = None
+) -> np.ndarray:
+    """The tool vector t = p(Θ0) − rotation centre [m, robot frame] now, from a located
+    frame's probe images (``RobotFrameProbe.poses``: Θ0 and Θ0 + π at two X positions).
+
+    Eq. 1 gives p(Θ0 + π) − p(Θ0) = −2 t, so t = −(λ R (w_π − w_0) − (Δ_π − Δ_0)) / 2 per X
+    position, averaged; `displacement` (4, 2) [m]: a model's tip displacement beyond eq. 1
+    at the probe poses (an extended model's robot-frame terms; None = eq. 1 exactly). Then
+    L = |t| and τ = atan2(t) − Θ0 + γ: a re-anchor of L and τ with no extra pose.
+    """
+    if len(location.pixels) != 4:
+        raise ValueError("the location holds no probe images (need the 4 probe poses)")
+    w = np.asarray(location.pixels, float)
+    d = np.zeros((4, 2)) if displacement is None else np.asarray(displacement, float)
+    if d.shape != (4, 2) or not np.all(np.isfinite(d)):
+        raise ValueError(f"displacement must be 4 finite (x, y) rows, got shape {d.shape}")
+    rot = image_rotation(location.zeta)  # R = R^-1
+    pairs = ((0, 1), (3, 2))  # (Θ0, Θ0 + π) at X and at X + dx
+    t = [-(location.scale * rot @ (w[b] - w[a]) - (d[b] - d[a])) / 2.0 for a, b in pairs]
+    return np.mean(t, axis=0)

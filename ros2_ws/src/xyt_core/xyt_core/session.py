@@ -195,6 +195,9 @@ class CalibrationState:
         self.latest: dict[str, Calibration] = {}
         self.scale_jacobian: np.ndarray | None = None  # [px/m] from the last scale path
         self.scale_sigma: tuple[float, float] | None = None  # (λ, its σ) [m/px], last scale path
+        #: σ [rad] of ζ from scale_jacobian (``procedures.zeta_sigma_from_increments``), NaN
+        #: when unknown (a servo's Jacobian)
+        self.scale_zeta_sigma: float = math.nan
         self.busy: str | None = None  # the sequence running, if any
         self._busy_lock = threading.Lock()
 

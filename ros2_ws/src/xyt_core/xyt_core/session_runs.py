@@ -27,6 +27,7 @@ from xyt_core.bench_time import BenchTiming
 from xyt_core.calibration_store import Calibration
 from xyt_core.dataset import Dataset
 from xyt_core.design import Design, DesignError, design_classical, design_self_calibration
+from xyt_core.drift import REANCHOR_NOISE
 from xyt_core.extended_model import (
     ROBOT_TERMS,
     ClassicalData,
@@ -43,6 +44,7 @@ from xyt_core.kinematics import (
     ScaleFactor,
     UnreachableError,
     joints_for_image_point,
+    tool_tip_position,
 )
 from xyt_core.procedures import (
     CentroidSample,
@@ -59,15 +61,18 @@ from xyt_core.procedures import (
     locate_frame,
     validation_joints,
     zeta_from_jacobian,
+    zeta_sigma_from_increments,
 )
 from xyt_core.report import RunReport, ValidationSummary, format_parameter
 from xyt_core.resume import ResumeError, ResumePlan, resume_classical, resume_self
 from xyt_core.sequences import (
     JointPose,
+    RobotFrameLocation,
     RobotFrameProbe,
     ScalePath,
     ValidationPlan,
     classical_poses,
+    probe_tool_vector,
     scale_from_path,
     self_calibration_poses,
 )
@@ -98,8 +103,13 @@ from xyt_core.synthetic import (
     SELF_CALIBRATION_STEP_RAD,
 )
 from xyt_core.uncertainty import (
+    LocatedFrame,
     Repeatability,
+    combine_estimate,
+    located_tool_tip_covariance,
     predict_tool_tip,
+    radial_sigma,
+    repeatability_covariance,
     scale_sigma,
     with_scale_uncertainty,
 )
@@ -185,9 +195,11 @@ def run_scale(session: CalibrationSession, req: ScaleRequest) -> ScaleOutcome:
     session.close_dataset()
     scale = scale_from_path(got.joints, got.pixels)
     jac = jacobian_from_increments(np.array(got.joints), np.array(got.pixels))
+    zeta_sigma = zeta_sigma_from_increments(np.array(got.joints), np.array(got.pixels))
     with session.state.lock:
         session.state.scale_jacobian = jac
         session.state.scale_sigma = (scale.scale, scale_sigma(scale))
+        session.state.scale_zeta_sigma = zeta_sigma
     zeta = zeta_from_jacobian(jac)
     report = session.report("scale")
     report.add_dataset(session.dataset_path)
@@ -813,7 +825,7 @@ def run_validate(session: CalibrationSession, req: ValidateRequest) -> Validatio
     if not math.isfinite(scale):
         raise Refused("lambda is unknown: run CalibrateScale first")
     limits = session.limits()
-    extended, compensated = _validation_model(session, cal)
+    extended, compensated, cal = _validation_model(session, cal)
     try:
         validation_joints(plan, kinematics_of(cal), camera_of(cal) if model == "classical"
                           else None, limits, extended)  # fmt: skip
@@ -823,8 +835,14 @@ def run_validate(session: CalibrationSession, req: ValidateRequest) -> Validatio
     report = session.report(f"validate-{model}")
     # The plan approaches every point from the same side itself; the probe poses of the
     # robot frame location go through the unidirectional rig.
+    frame = None
     if model == "self":
-        camera = _locate_self_frame(session, cal, scale, report)
+        camera, frame, location = _locate_self_frame(
+            session, cal, scale, report, store=not compensated
+        )
+        if compensated and extended is not None:
+            cal, extended, note = _reanchored_tool(session, cal, extended, frame, location)
+            compensated += note
     else:
         camera = camera_of(cal)
 
@@ -840,7 +858,9 @@ def run_validate(session: CalibrationSession, req: ValidateRequest) -> Validatio
     session.collected = recorder.count
     session.close_dataset()
     iso = iso9283_summary(np.array(plan.points), [np.array(a) for a in got.attained])
-    predicted = predicted_sigmas(cal, plan.frame, got.joints, plan.theta, scale, session.settings)
+    predicted = predicted_sigmas(
+        cal, plan.frame, got.joints, plan.theta, scale, session.settings, frame
+    )
     summary = ValidationSummary(
         model, plan.frame, iso, scale, session.dataset_path, predicted, compensated
     )
@@ -860,29 +880,44 @@ def run_validate(session: CalibrationSession, req: ValidateRequest) -> Validatio
 
 def _validation_model(
     session: CalibrationSession, cal: Calibration
-) -> tuple[ExtendedModel | None, str]:
-    """The extended model that places the test points, and how ("" = plain).
+) -> tuple[ExtendedModel | None, str, Calibration]:
+    """The extended model that places the test points, how ("" = plain), and the
+    calibration the validation uses.
 
     Only with settings.error_model "extended" (so one bench validates a calibration both
     plain and compensated): a classical calibration with an extended_model section is
     validated through it. The self model has no image terms and its data (one image point)
     cannot identify the extended ones: it takes the robot-frame terms of the latest classical
-    calibration's extended model about its own γ, L, τ (``ExtendedModel.with_base``); the
-    measurement through the located camera stays plain.
+    calibration's extended model about its own L, τ (``ExtendedModel.with_base``), and its γ
+    combined with that model's (``uncertainty.combine_estimate``): γ is a robot-frame term
+    too (the linear axes' non-orthogonality, degree 1 of the axis polynomials), which the
+    self-calibration sees only over its 2L circle (σ several times the classical one's, and
+    biased by the axes' curvature there); the measurement through the located camera stays
+    plain.
     """
     if session.settings.error_model != "extended":
-        return None, ""
+        return None, "", cal
     if cal.method == "classical":
         ext = cal.extended()
-        return ext, (f"extended model, terms {list(ext.terms)}" if ext is not None else "")
+        return ext, (f"extended model, terms {list(ext.terms)}" if ext is not None else ""), cal
     with session.state.lock:
         classical = session.state.latest.get("classical")
     ext = classical.extended() if classical is not None else None
     if ext is None:
-        return None, ""
+        return None, "", cal
+    own = cal.gamma
+    cal = combine_estimate(cal, "gamma", float(ext.base[0]), float(ext.std_dev[0]))
     ext = ext.with_base(gamma=cal.gamma, length=cal.length, tau=cal.tau)
     terms = [t for t in ext.terms if t in ROBOT_TERMS]
-    return ext, f"robot-frame terms {terms} of the classical extended model"
+    return (
+        ext,
+        (
+            f"robot-frame terms {terms} of the classical extended model; gamma "
+            f"{math.degrees(own):.4f} deg combined with its {math.degrees(ext.base[0]):.4f} deg "
+            f"-> {math.degrees(cal.gamma):.4f} deg"
+        ),
+        cal,
+    )
 
 
 def predicted_sigmas(
@@ -892,21 +927,45 @@ def predicted_sigmas(
     theta: float,
     scale: float,
     settings: Any,
+    located: LocatedFrame | None = None,
 ) -> tuple[float, ...]:
     """Predicted radial σ [m] of the tool tip at each test point's joints (robot frame for a
-    robot-frame plan, image frame × λ otherwise), ``uncertainty.predict_tool_tip``."""
+    robot-frame plan, image frame × λ otherwise), ``uncertainty.predict_tool_tip``; a self
+    model measured through its located frame (`located`) with that frame's own errors,
+    ``uncertainty.located_tool_tip_covariance``."""
     rep = Repeatability(settings.repeatability_linear, settings.repeatability_rotary)
+    kin_cov = cal.covariance_matrix() if cal.covariance else None
+    names = list(cal.parameter_names)
     out = []
     for x, y in joints:
+        if (
+            located is not None
+            and frame == "robot"
+            and kin_cov is not None
+            and all(n in names for n in ("gamma", "length", "tau"))
+        ):
+            idx = [names.index(n) for n in ("gamma", "length", "tau")]
+            cov = located_tool_tip_covariance(
+                x, y, theta, kinematics_of(cal), kin_cov[np.ix_(idx, idx)], located, rep
+            )[0]
+            out.append(float(radial_sigma(cov)))
+            continue
         pred = predict_tool_tip(cal, x, y, theta, rep)
         out.append(pred.robot_sigma_m if frame == "robot" else pred.image_sigma_px * scale)
     return tuple(float(v) for v in out)
 
 
 def _locate_self_frame(
-    session: CalibrationSession, cal: Calibration, scale: float, report: RunReport
-) -> CameraParameters:
-    """Robot frame of the self model in the image from the 0 / 180 deg rotation centre."""
+    session: CalibrationSession,
+    cal: Calibration,
+    scale: float,
+    report: RunReport,
+    store: bool = True,
+) -> tuple[CameraParameters, LocatedFrame, RobotFrameLocation]:
+    """Robot frame of the self model in the image from the 0 / 180 deg rotation centre, how
+    it was located (for its uncertainty) and the location itself (its probe images).
+    `store`: keep it as the self model's frame (and the active one's when the self model
+    is active)."""
     s, state = session.settings, session.state
     notes = CalibrationNotes.of(cal)
     if notes.fixed_point_m is not None:
@@ -923,8 +982,10 @@ def _locate_self_frame(
             except UnreachableError as exc:
                 raise Unreachable(f"robot frame probe pose unreachable: {exc}") from exc
     with state.lock:
-        jac = state.scale_jacobian
+        jac, zeta_sigma = state.scale_jacobian, state.scale_zeta_sigma
     zeta = zeta_from_jacobian(jac) if jac is not None else notes.x_axis_zeta
+    if jac is None:
+        zeta_sigma = math.nan
     assert session.recorder is not None
     frame = locate_frame(session.unidirectional(), probe, cal.gamma, scale, session.recorder,
                          zeta=zeta)  # fmt: skip
@@ -938,6 +999,18 @@ def _locate_self_frame(
         f"origin u0 = {frame.u0:.3f} px, v0 = {frame.v0:.3f} px; λ = {scale * 1e6:.5f} µm/px.",
         order=2,
     )
+    centroid_sigma = REANCHOR_NOISE.centroid_sigma_px
+    if zeta is None:  # from the probe's X move: two centres of two images each
+        zeta_sigma = centroid_sigma * scale / abs(probe.dx)
+    lam_sigma = _scale_sigma_of(cal, scale)
+    with state.lock:
+        last = state.scale_sigma
+    if not math.isfinite(lam_sigma) and last is not None and math.isclose(last[0], scale):
+        lam_sigma = last[1]
+    frame_info = LocatedFrame(x, y, probe.theta0, scale, lam_sigma, zeta_sigma, centroid_sigma)
+    camera = CameraParameters(scale, frame.zeta, frame.u0, frame.v0)
+    if not store:
+        return camera, frame_info, frame
     located = cal.with_updates(
         scale=scale, zeta=frame.zeta, u0=frame.u0, v0=frame.v0,
         extra={**cal.extra, **CalibrationNotes(frame_located="0/180 deg rotation centre").extra()},
@@ -947,4 +1020,53 @@ def _locate_self_frame(
         is_active = state.active is cal
     if is_active:
         session.activate(located)
-    return camera_of(located)
+    return camera_of(located), frame_info, frame
+
+
+def _reanchored_tool(
+    session: CalibrationSession,
+    cal: Calibration,
+    ext: ExtendedModel,
+    info: LocatedFrame,
+    location: RobotFrameLocation,
+) -> tuple[Calibration, ExtendedModel, str]:
+    """The compensated self model's L and τ re-anchored on its frame's probe images
+    (``sequences.probe_tool_vector``, the extended model's displacement at the probe poses
+    removed): the tool drifts with temperature between the self-calibration and the
+    validation, the probe sees where it is now. L, τ's covariance becomes the probe's:
+    per axis (centroid² λ² + the tip's scatter) / 4 (two pairs, each a difference over 2);
+    their correlation with γ is dropped, and with the frame's origin (the same images)
+    ignored."""
+    probe = RobotFrameProbe(x=info.x, y=info.y, dx=session.settings.probe_dx, theta0=info.theta0)
+    poses = probe.poses()
+    xs, ys, ts = (np.array([getattr(p, k) for p in poses]) for k in ("x", "y", "theta"))
+    kin = ext.kinematics
+    plain = np.asarray(tool_tip_position(xs, ys, ts, kin), float).reshape(4, 2)
+    displacement = ext.tool_tip(xs, ys, ts) - plain
+    t = probe_tool_vector(location, displacement)
+    length = float(np.hypot(*t))
+    tau = float(math.atan2(t[1], t[0]) - info.theta0 + cal.gamma)
+    tau = cal.tau + math.remainder(tau - cal.tau, 2 * math.pi)
+    rep = Repeatability(
+        session.settings.repeatability_linear, session.settings.repeatability_rotary
+    )
+    tip = repeatability_covariance(xs, ys, ts, kin, rep)
+    var = (info.centroid_sigma_px * info.scale) ** 2 + float(np.trace(tip.mean(axis=0))) / 2
+    var_t = var / 4.0
+    names = list(cal.parameter_names)
+    cov = cal.covariance_matrix()
+    for n, v in (("length", var_t), ("tau", var_t / max(length, 1e-12) ** 2)):
+        i = names.index(n)
+        cov[i, :] = 0.0
+        cov[:, i] = 0.0
+        cov[i, i] = v
+    out = cal.with_updates(
+        length=length, tau=tau,
+        std_dev=tuple(float(math.sqrt(max(v, 0.0))) for v in np.diag(cov)),
+        covariance=tuple(tuple(float(v) for v in row) for row in cov),
+    )  # fmt: skip
+    note = (
+        f"; L, tau re-anchored on the frame's probe: {cal.length * 1e6:.3f} -> "
+        f"{length * 1e6:.3f} um, {math.degrees(cal.tau):.3f} -> {math.degrees(tau):.3f} deg"
+    )
+    return out, ext.with_base(length=length, tau=tau), note

@@ -12,6 +12,17 @@ parts, each propagated linearly:
   the end-of-move scatter), times R/λ in the image;
 * a drift model's prediction covariance (``drift.DriftModel.predict``), when given.
 
+A self model's validation measures the tool tip through a robot frame located in the
+image at validation time (IV-B-1, ``procedures.locate_frame``): attained
+p = λ R (w − w_c) + p_c(γ), w_c the mean image of the tip at Θ0 and Θ0 + π, p_c the
+rotation centre at the probe joints. ``located_tool_tip_covariance`` adds what that frame
+contributes (``LocatedFrame``): the origin's noise (centroid and end-of-move scatter of
+the two probe images), λ's and ζ's σ about the rotation centre, and γ enters through
+p − p_c (the frame is located with the same γ), not through p alone.
+
+``combine_estimate``: an identified parameter combined with an independent estimate of it
+(inverse-variance weights), its covariance with the others updated accordingly.
+
 ``predict_tool_tip`` / ``predict_joints`` do this for a stored ``Calibration`` (its
 extended model when it has one): forward and inverse kinematics with both covariances,
 the one function behind the node's FK, IK, MoveToolTip and the validation's predicted σ.
@@ -50,12 +61,15 @@ from xyt_core.kinematics import (
 )
 
 __all__ = [
+    "LocatedFrame",
     "Repeatability",
     "ToolTipPrediction",
     "classical_covariance_with_scale",
+    "combine_estimate",
     "extended_image_covariance",
     "extended_tool_tip_covariance",
     "image_point_covariance",
+    "located_tool_tip_covariance",
     "predict_joints",
     "predict_tool_tip",
     "radial_sigma",
@@ -127,6 +141,91 @@ def tool_tip_covariance(
     if drift_covariance_m2 is not None:
         out = out + np.asarray(drift_covariance_m2, float)
     return out
+
+
+@dataclass(frozen=True)
+class LocatedFrame:
+    """A self model's robot frame as located in the image (``sequences.RobotFrameProbe``):
+    probe joints X, Y [m] and Θ0 [rad] (images at Θ0 and Θ0 + π), λ [m/px] and ζ [rad] with
+    their σ (NaN: unknown, left out), and the σ of one centroid [px]."""
+
+    x: float
+    y: float
+    theta0: float
+    scale: float
+    scale_sigma: float
+    zeta_sigma: float
+    centroid_sigma_px: float
+
+    def centre(self, gamma: float) -> np.ndarray:
+        """Rotation centre at the probe joints in the robot frame, (X + Y sin γ, Y cos γ) [m]."""
+        return np.array([self.x + self.y * math.sin(gamma), self.y * math.cos(gamma)])
+
+
+def _finite_or_zero(v: float) -> float:
+    return float(v) if math.isfinite(v) else 0.0
+
+
+def located_tool_tip_covariance(
+    x: ArrayLike,
+    y: ArrayLike,
+    theta: ArrayLike,
+    params: KinematicParameters,
+    covariance: np.ndarray,
+    frame: LocatedFrame,
+    repeatability: Repeatability | None = None,
+) -> np.ndarray:
+    """Predicted covariance (N, 2, 2) [m²] of the tool tip at joints q *as measured through
+    a located frame* (module docstring): eq. 1's parameters through ∂(p − p_c)/∂(γ, L, τ),
+    the repeatability at q, and the frame's origin, λ and ζ errors about p_c."""
+    x, y, theta = _joints(x, y, theta)
+    jp = tool_tip_parameter_jacobian(x, y, theta, params).copy()
+    g = params.gamma
+    jp[..., 0, 0] -= frame.y * math.cos(g)  # ∂p_c/∂γ
+    jp[..., 1, 0] -= -frame.y * math.sin(g)
+    out = jp @ _cov(covariance, 3) @ np.swapaxes(jp, -1, -2)
+    rep = repeatability or Repeatability(0.0, 0.0)
+    if repeatability is not None:
+        out = out + repeatability_covariance(x, y, theta, params, repeatability)
+    # origin: the mean of the two probe images (scatter of each pose, centroid noise)
+    probe = repeatability_covariance(
+        [frame.x, frame.x], [frame.y, frame.y], [frame.theta0, frame.theta0 + math.pi], params, rep
+    )
+    noise = _finite_or_zero(frame.centroid_sigma_px) * frame.scale
+    out = out + (probe.sum(axis=0) + 2 * noise**2 * np.eye(2)) / 4.0
+    # λ and ζ: a scale and a rotation of the measured p − p_c
+    d = np.asarray(tool_tip_position(x, y, theta, params), float).reshape(-1, 2)
+    d = d - frame.centre(g)
+    perp = np.stack([-d[:, 1], d[:, 0]], -1)
+    rel = _finite_or_zero(frame.scale_sigma) / frame.scale
+    out = out + rel**2 * np.einsum("ni,nj->nij", d, d)
+    out = out + _finite_or_zero(frame.zeta_sigma) ** 2 * np.einsum("ni,nj->nij", perp, perp)
+    return out
+
+
+def combine_estimate(cal: Calibration, name: str, value: float, sigma: float) -> Calibration:
+    """`cal` with parameter `name` combined with an independent estimate (value ± sigma):
+    inverse-variance weights, x = w_a a + w_b b with w_a = σ_b²/(σ_a² + σ_b²); the variance
+    becomes σ_a² σ_b²/(σ_a² + σ_b²) and its covariances with the others w_a times theirs.
+    Returns `cal` unchanged when either σ is not finite and > 0 or `name` was not identified."""
+    names = list(cal.parameter_names)
+    if name not in names or not cal.covariance or not (math.isfinite(sigma) and sigma > 0):
+        return cal
+    i = names.index(name)
+    cov = cal.covariance_matrix()
+    var_a, var_b = float(cov[i, i]), sigma**2
+    if not (math.isfinite(var_a) and var_a > 0 and math.isfinite(value)):
+        return cal
+    w_a = var_b / (var_a + var_b)
+    combined = w_a * float(getattr(cal, name)) + (1.0 - w_a) * value
+    cov[i, :] *= w_a
+    cov[:, i] *= w_a
+    cov[i, i] = var_a * var_b / (var_a + var_b)
+    return cal.with_updates(
+        **{name: combined},
+        std_dev=tuple(float(math.sqrt(max(v, 0.0))) for v in np.diag(cov)),
+        covariance=tuple(tuple(float(v) for v in row) for row in cov),
+    )
 
 
 def _scale_column(
