@@ -24,9 +24,12 @@ paper's 5 squares), calibration_node's `error_model` is set to "extended" and a 
 classical calibration runs (EXTENDED_MEASUREMENTS on 12 squares, one Θ each: the paper's 5
 cannot separate the rotary harmonics), its extended model selected on its measurements;
 then the same test points are validated again: the classical model through its extended
-model, the self model with the extended model's robot-frame terms. predicted_over_measured: per
+model, the self model with the extended model's robot-frame terms, its γ combined with that
+model's and L, τ re-anchored on its frame probe's Θ = 0 / π images
+(session_runs._validation_model, _reanchored_tool). predicted_over_measured: per
 model, the mean over the test points of the predicted radial σ (Iso9283Point
-.predicted_sigma_m, plus the centroid noise the measurement adds, CENTROID_SIGMA_PX) over
+.predicted_sigma_m: the self model's measured through its located frame, with that frame's
+own errors; plus the centroid noise the measurement adds, CENTROID_SIGMA_PX) over
 the measured RMS distance attained − target over every cycle. The test points are the
 ISO 9283 plan's (Table IV), reached by inverse kinematics, none of them a pose any
 identification used: `test_point_distance_um` is, per model, the smallest joint-space

@@ -170,3 +170,55 @@ def validate(sim: SimBench, joints_for, targets_px, thetas, scale, cycles: int =
     w = np.stack([u, v], -1).reshape(len(x), cycles, 2)
     err = (w - targets_px[:, None, :]) * scale
     return iso9283_summary(np.zeros((len(x), 2)), list(err)), err
+
+
+#: simulated seconds per move and per frame of ``SimRig`` (a settled move, one frame)
+RIG_MOVE_S, RIG_FRAME_S = 0.5, 0.15
+
+
+class SimRig:
+    """A ``procedures.Rig`` on the simulated bench's physics (xyt_sim), with a clock.
+
+    Each move advances the clock by RIG_MOVE_S, each frame by RIG_FRAME_S (the thermal
+    terms follow it); the platform lags the encoders by half the backlash in the direction
+    of the last motion and scatters by the repeatability; the readings are the commanded
+    joints; a frame images the true tip through the optics with the bench's centroid noise.
+    `log`: (t, platform, commanded, true tip, measured centroid) of every frame.
+    """
+
+    def __init__(self, sim: SimBench, t0_s: float = 0.0) -> None:
+        self.sim = sim
+        self.t = t0_s
+        self.q = np.zeros(3)
+        self.cmd = np.zeros(3)
+        self.direction = np.ones(2)
+        self.log: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def move(self, x: float, y: float, theta: float):
+        from xyt_core.procedures import Joints
+
+        lin, rot = self.sim.budget.linear, self.sim.budget.rotary
+        target = np.array([x, y], float)
+        moved = target != self.cmd[:2]
+        self.direction[moved] = np.sign(target - self.cmd[:2])[moved]
+        lag = 0.5 * lin.backlash_m * self.direction
+        rng = self.sim.rng
+        scatter = rng.normal(0.0, [lin.repeatability_m, lin.repeatability_m, rot.repeatability_rad])
+        self.q = np.array([x - lag[0], y - lag[1], theta]) + scatter
+        self.cmd = np.array([x, y, theta], float)
+        self.t += RIG_MOVE_S
+        return Joints(float(x), float(y), float(theta))
+
+    def measure(self):
+        from xyt_core.procedures import CentroidSample, Joints
+
+        self.t += RIG_FRAME_S
+        tip = tool_tip(self.sim.geometry, self.sim.errors, *self.q, self.t)
+        w = image_point(tip, self.sim.camera, self.sim.errors, self.t)
+        w = w + self.sim.rng.normal(0.0, self.sim.centroid_sigma_px, 2)
+        self.log.append((self.t, self.q.copy(), self.cmd.copy(), tip.copy(), w.copy()))
+        sample = CentroidSample(True, float(w[0]), float(w[1]), self.t, "")
+        return sample, Joints(*(float(v) for v in self.cmd))
+
+    def cancelled(self) -> bool:
+        return False
