@@ -1037,6 +1037,9 @@ def _reanchored_tool(
     per axis (centroid² λ² + the tip's scatter) / 4 (two pairs, each a difference over 2);
     their correlation with γ is dropped, and with the frame's origin (the same images)
     ignored."""
+    names = list(cal.parameter_names)
+    if not cal.covariance or not {"length", "tau"} <= set(names) or len(location.pixels) != 4:
+        return cal, ext, ""  # nothing to re-anchor against
     probe = RobotFrameProbe(x=info.x, y=info.y, dx=session.settings.probe_dx, theta0=info.theta0)
     poses = probe.poses()
     xs, ys, ts = (np.array([getattr(p, k) for p in poses]) for k in ("x", "y", "theta"))
@@ -1053,7 +1056,6 @@ def _reanchored_tool(
     tip = repeatability_covariance(xs, ys, ts, kin, rep)
     var = (info.centroid_sigma_px * info.scale) ** 2 + float(np.trace(tip.mean(axis=0))) / 2
     var_t = var / 4.0
-    names = list(cal.parameter_names)
     cov = cal.covariance_matrix()
     for n, v in (("length", var_t), ("tau", var_t / max(length, 1e-12) ** 2)):
         i = names.index(n)
