@@ -1,0 +1,118 @@
+"""Benchmark: the self model's plain and compensated validation, ROS-free (issue 11).
+
+accuracy.py's protocol (scale, self-calibration, classical, ISO 9283 of both models, then
+error_model "extended", a second classical calibration and both validations again) run
+on xyt_core's session runs against ``sim_bench_data.SimRig`` (xyt_sim's physics on the
+`bench` budget, a clock for its thermal terms) in a few minutes instead of a graph's
+twenty, for budget seeds 1-3. Per seed and model: AP/RP [µm] and predicted_over_measured
+(accuracy.py's definition). The simulated clock advances by SimRig's nominal times, not
+by a graph's latencies, so the thermal state at each step differs from accuracy.py's.
+
+Human lines first; the last line is one JSON object.
+
+    python benchmarks/self_compensation.py [--full] [--seeds 1 2 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for _p in ("ros2_ws/src/xyt_core", "ros2_ws/src/xyt_sim", "ros2_ws/src/xyt_core/test"):
+    sys.path.insert(0, str(ROOT / _p))
+
+from sim_bench_data import CENTROID_SIGMA_PX, SimRig, bench  # noqa: E402
+from xyt_core.calibration_store import CalibrationStore  # noqa: E402
+from xyt_core.session import (  # noqa: E402
+    CalibrationSession,
+    CalibrationState,
+    IdentificationRunner,
+    SessionSettings,
+)
+from xyt_core.session_runs import (  # noqa: E402
+    ClassicalRequest,
+    ScaleRequest,
+    SelfRequest,
+    ValidateRequest,
+    run_classical,
+    run_scale,
+    run_self,
+    run_validate,
+)
+
+
+def predicted_over_measured(summary) -> float:
+    """Mean predicted σ (plus the measurement's centroid noise) over the measured RMS error."""
+    noise = CENTROID_SIGMA_PX * summary.scale
+    predicted = np.mean([math.hypot(p, math.sqrt(2) * noise) for p in summary.predicted_sigma_m])
+    err2 = np.concatenate([((p.attained - p.commanded) ** 2).sum(-1) for p in summary.iso.points])
+    per_unit = 1.0 if summary.frame == "robot" else summary.scale
+    return float(predicted / (math.sqrt(err2.mean()) * per_unit))
+
+
+def run_seed(seed: int, full: bool, workdir: Path) -> dict[str, dict[str, float]]:
+    rig = SimRig(bench(seed, noise_seed=100 + seed))
+    state = CalibrationState(
+        CalibrationStore(workdir / "store"), conditions=lambda: (rig.t, math.nan)
+    )
+    for d in ("sessions", "reports"):
+        (workdir / d).mkdir(parents=True, exist_ok=True)
+    settings = {"s": SessionSettings()}
+
+    def run(sequence, fn, req):
+        session = CalibrationSession(
+            sequence, rig, state, IdentificationRunner(), sessions_dir=workdir / "sessions",
+            reports_dir=workdir / "reports", settings=settings["s"],
+        )  # fmt: skip
+        return session.run(fn, req)
+
+    poses, step, measurements, cycles = (72, 5.0, 1081, 30) if full else (24, 15.0, 300, 5)
+    run("scale", run_scale, ScaleRequest(apply=True))
+    run("self", run_self, SelfRequest(poses=poses, theta_step=math.radians(step), apply=True))
+    run("classical", run_classical, ClassicalRequest(measurements=measurements))
+    out: dict[str, dict[str, float]] = {}
+    for label in ("plain", "compensated"):
+        if label == "compensated":
+            settings["s"] = dataclasses.replace(settings["s"], error_model="extended")
+            run("classical", run_classical, ClassicalRequest(measurements=300))
+        for model in ("self", "classical"):
+            s = run("validate", run_validate, ValidateRequest(model=model, cycles=cycles)).summary
+            out[f"{label}.{model}"] = {
+                "AP_um": s.ap_max_m * 1e6,
+                "RP_um": s.rp_max_m * 1e6,
+                "predicted_over_measured": predicted_over_measured(s),
+            }
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--full", action="store_true", help="72 poses, 1081 measurements, 30 cycles"
+    )
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    args = parser.parse_args(argv)
+    results = {}
+    for seed in args.seeds:
+        with tempfile.TemporaryDirectory(prefix="xyt-self-comp-") as tmp:
+            results[seed] = got = run_seed(seed, args.full, Path(tmp))
+        for key, v in got.items():
+            print(
+                f"seed {seed} {key:<22} AP {v['AP_um']:.3f} um  RP {v['RP_um']:.3f} um  "
+                f"predicted/measured {v['predicted_over_measured']:.2f}",
+                flush=True,
+            )
+    print(json.dumps({"full": args.full, "results": results}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
