@@ -24,6 +24,7 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 
+  <test_depend>xyt_sim</test_depend>
   <test_depend>xyt_testing</test_depend>
   <test_depend>builtin_interfaces</test_depend>
   <test_depend>python3-pytest</test_depend>

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from xyt_core.calibration_store import Calibration, CalibrationError
 from xyt_core.data_roots import DataPathError, DataRoots
 from xyt_core.dataset import DatasetError, read_dataset, rows_for_method
@@ -21,7 +22,7 @@ from xyt_core.identification import identify_classical, identify_self_calibratio
 from xyt_core.procedures import Cancelled, ProcedureError
 from xyt_core.servo import servoed_joints
 from xyt_core.session import MODEL_METHODS, CalibrationState, IdentificationRunner
-from xyt_core.session_runs import summary_line
+from xyt_core.session_runs import classical_model_for, summary_line
 
 #: largest session bag `Identify` reads (all its files together) [bytes]
 MAX_BAG_BYTES = 1 << 30
@@ -101,8 +102,9 @@ def _identify(
     state: CalibrationState,
     run: Callable[..., Any],
     max_rows: int | None,
-) -> tuple[Any, float, list[str]]:
-    """(identification, lambda or 0, notes) of the dataset or bag at `path`."""
+) -> tuple[Any, float, list[str], list[np.ndarray]]:
+    """(identification, lambda or 0, notes, measurements identified: x, y, theta, u, v) of
+    the dataset or bag at `path`."""
     notes: list[str] = []
     if path.is_dir() or path.suffix in (".mcap", ".db3"):
         from xyt_bags.bag_dataset import read_session, reidentify_from_bag
@@ -118,18 +120,30 @@ def _identify(
             **({"scale": req.scale} if req.scale > 0 else {}),
         )
         scale = req.scale or session.dataset.scale_m_per_px or 0.0
-        return ident, scale, notes
+        used = _identified(session.dataset, req.method)  # reidentify_from_bag's rows
+        return ident, scale, notes, used
     data, notes = rows_for_method(read_dataset(path), req.method)
     _too_many(len(data.x), max_rows)
     scale = req.scale or data.scale_m_per_px or state.scale()
     if req.method == "self":
         xs, ys, _ = servoed_joints(data.x, data.y, data.u, data.v, data.metadata)
-        return run(identify_self_calibration, xs, ys, data.theta, seed=req.seed), scale, notes
+        ident = run(identify_self_calibration, xs, ys, data.theta, seed=req.seed)
+        return ident, scale, notes, _arrays(data)
     if not scale or not math.isfinite(scale):
         raise ProcedureError("lambda unknown: give scale or a dataset that has it")
     ident = run(identify_classical, data.x, data.y, data.theta, data.u, data.v, scale,
                 seed=req.seed)  # fmt: skip
-    return ident, scale, notes
+    return ident, scale, notes, _arrays(data)
+
+
+def _arrays(data: Any) -> list[np.ndarray]:
+    return [np.asarray(getattr(data, n), float) for n in ("x", "y", "theta", "u", "v")]
+
+
+def _identified(dataset: Any, method: str) -> list[np.ndarray]:
+    """The rows a bag's identification used (``rows_for_method``: the method's sequence,
+    classical with a centroid) as arrays."""
+    return _arrays(rows_for_method(dataset, method)[0])
 
 
 def identify_dataset(
@@ -142,11 +156,15 @@ def identify_dataset(
     cancelled: Callable[[], bool] = lambda: False,
     progress: Callable[[int, float], None] | None = None,
     max_rows: int | None = None,
+    error_model: str = "plain",
 ) -> IdentifyOutcome:
     """Identify `req`'s dataset; a refusal is an outcome naming the reason; Cancelled on cancel.
 
     Every value is checked (finite, L > 0, lambda > 0, ...) before anything is stored or
-    applied; a result the data do not determine is reported, never made active.
+    applied; a result the data do not determine is reported, never made active. A classical
+    identification is finished as ClassicalCalibrate's (``session_runs.classical_model_for``):
+    λ's σ in the covariance (7 names) when known, and with `error_model` "extended" the
+    extended model selected on the same measurements.
     """
 
     def run(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
@@ -155,7 +173,7 @@ def identify_dataset(
         )
 
     try:
-        return _identify_checked(req, roots, state, run, max_rows)
+        return _identify_checked(req, roots, state, run, max_rows, error_model)
     except Cancelled:
         raise
     except (ProcedureError, DatasetError, DataPathError, CalibrationError, ValueError,
@@ -171,10 +189,14 @@ def _identify_checked(
     state: CalibrationState,
     run: Callable[..., Any],
     max_rows: int | None,
+    error_model: str,
 ) -> IdentifyOutcome:
     path = _check(req, roots)
-    ident, scale, notes = _identify(req, path, state, run, max_rows)
+    ident, scale, notes, arrays = _identify(req, path, state, run, max_rows)
     cal = Calibration.from_identification(ident, scale=scale or math.nan, dataset_path=str(path))
+    if req.method == "classical":
+        cal, _model = classical_model_for(state, error_model, cal, arrays)
+        notes.append(_model_note(cal, error_model))
     state.remember(cal)
     if req.apply and not ident.identifiable:
         return IdentifyOutcome(False, bounded(f"refused to apply: {cal.identifiability}"), cal)
@@ -186,3 +208,18 @@ def _identify_checked(
         + "".join(f"; {n}" for n in notes)
     )
     return IdentifyOutcome(True, message, cal, notes)
+
+
+def _model_note(cal: Calibration, error_model: str) -> str:
+    """What the classical model carries besides γ, L, τ, ζ, u0, v0 (for the message)."""
+    note = (
+        "lambda's sigma included"
+        if "scale" in cal.parameter_names
+        else ("lambda's sigma unknown (run CalibrateScale or load a calibration with it)")
+    )
+    if error_model != "extended":
+        return note
+    ext = cal.extended()
+    if ext is not None:
+        return f"{note}; extended model, terms {list(ext.terms)}"
+    return f"{note}; extended model {cal.extra.get('extended_model_note', 'not identified')}"

@@ -84,6 +84,7 @@ from xyt_core.servo import (
 from xyt_core.session import (
     CalibrationNotes,
     CalibrationSession,
+    CalibrationState,
     ProgressEvent,
     Refused,
     camera_of,
@@ -115,6 +116,7 @@ __all__ = [
     "SelfRequest",
     "ValidateRequest",
     "ValidationOutcome",
+    "classical_model_for",
     "run_classical",
     "run_scale",
     "run_self",
@@ -714,18 +716,30 @@ def _classical_poses(
 def classical_model(
     session: CalibrationSession, cal: Calibration, arrays: list[np.ndarray]
 ) -> tuple[Calibration, ExtendedModel | None]:
+    """`classical_model_for` with the session's state and settings.error_model."""
+    return classical_model_for(session.state, session.settings.error_model, cal, arrays)
+
+
+def classical_model_for(
+    state: CalibrationState, error_model: str, cal: Calibration, arrays: list[np.ndarray]
+) -> tuple[Calibration, ExtendedModel | None]:
     """λ's σ in the classical covariance (``uncertainty.with_scale_uncertainty``) and, with
-    settings.error_model "extended", the extended model selected on the same measurements
-    (``extended_model.select_model``) in the calibration's extended_model section."""
+    `error_model` "extended", the extended model selected on the same measurements
+    (``extended_model.select_model``) in the calibration's extended_model section.
+
+    `arrays`: the identified measurements x, y [m], theta [rad], u, v [px]. λ's σ is the
+    active calibration's (same λ) or the last scale path's; unknown: the 6-name covariance
+    stays. The one home of this step for ClassicalCalibrate, Identify and IdentifyDataset.
+    """
     x, y, theta, u, v = arrays
-    base, _ = session.state.snapshot()
-    with session.state.lock:
-        last = session.state.scale_sigma
+    base, _ = state.snapshot()
+    with state.lock:
+        last = state.scale_sigma
     sigma = _scale_sigma_of(base, cal.scale)
     if not math.isfinite(sigma) and last is not None and last[0] == cal.scale:
         sigma = last[1]
     cal = with_scale_uncertainty(cal, x, y, theta, sigma)
-    if session.settings.error_model != "extended":
+    if error_model != "extended":
         return cal, None
     values = [cal.gamma, cal.length, cal.tau, cal.zeta, cal.u0, cal.v0]
     n_theta = distinct_thetas(theta)

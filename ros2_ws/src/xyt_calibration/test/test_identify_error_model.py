@@ -1,0 +1,154 @@
+"""Identify / IdentifyDataset honour error_model and λ's σ like ClassicalCalibrate (issue 11).
+
+No ROS: `dataset_identify.identify_dataset` (what the Identify service and the
+IdentifyDataset action call) on a classical dataset measured on the simulated bench's
+physics (xyt_sim: the `bench` budget, seed 2, whose rotary run-out leaves the plain model
+about 1 µm off; thermal terms off), 12 Θ × 5 × 5 joints as ClassicalCalibrate's extended
+grid. Truth: the simulator's noise-free image point at held-out joints.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from xyt_calibration.dataset_identify import IdentifyRequest, identify_dataset
+from xyt_core.calibration_store import Calibration, CalibrationStore
+from xyt_core.data_roots import DataRoots
+from xyt_core.dataset import DatasetWriter
+from xyt_core.extended_model import classical_extended_trajectory
+from xyt_core.identification import identify_classical
+from xyt_core.kinematics import (
+    CameraParameters,
+    KinematicParameters,
+    robot_to_image,
+    tool_tip_position,
+)
+from xyt_core.session import CalibrationState, IdentificationRunner
+from xyt_core.session_runs import classical_model_for
+from xyt_sim.budget import load_budget
+from xyt_sim.chain import Geometry, tool_tip
+from xyt_sim.errors import realise
+from xyt_sim.optics import Camera, image_point
+
+GEOMETRY = Geometry(gamma=-0.0096, length=86.9e-6, tau=4.310)
+CAMERA = Camera(scale_m_per_px=0.9379e-6, zeta=-0.025, u0=841.093, v0=157.548)
+ERRORS = realise(
+    load_budget("bench", overrides={"thermal.warmup_k": 0.0, "thermal.room_amplitude_k": 0.0}), 2
+)
+CENTROID_SIGMA_PX = 0.1
+SCALE_SIGMA = 2e-10  # [m/px] σ of λ known to the node (a scale path's)
+SEED = 4
+
+
+def _true_image(x, y, theta) -> np.ndarray:
+    """The simulator's image point (px) of the tool tip at platform joints, noise-free."""
+    tip = tool_tip(GEOMETRY, ERRORS, x, y, theta, 0.0)
+    return np.atleast_2d(image_point(tip, CAMERA, ERRORS, 0.0))
+
+
+def _measure(rng, x, y, theta):
+    lin, rot = ERRORS.budget.linear, ERRORS.budget.rotary
+    xp = x + rng.normal(0.0, lin.repeatability_m, x.size)
+    yp = y + rng.normal(0.0, lin.repeatability_m, x.size)
+    tp = theta + rng.normal(0.0, rot.repeatability_rad, x.size)
+    w = _true_image(xp, yp, tp) + rng.normal(0.0, CENTROID_SIGMA_PX, (x.size, 2))
+    return w[:, 0], w[:, 1]
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    sessions = tmp_path_factory.mktemp("identify_error_model") / "sessions"
+    sessions.mkdir()
+    x, y, theta = classical_extended_trajectory(points_per_side=5)
+    u, v = _measure(np.random.default_rng(7), x, y, theta)
+    for name, scale in (("no-scale.csv", None), ("with-scale.csv", CAMERA.scale_m_per_px)):
+        w = DatasetWriter(sessions / name, sequence="classical", scale_m_per_px=scale,
+                          sync_each=False)  # fmt: skip
+        for i in range(x.size):
+            w.append(pose=i, x=x[i], y=y[i], theta=theta[i], u=u[i], v=v[i])
+        w.close()
+    return sessions, [x, y, theta, u, v]
+
+
+def _state(tmp_path, scale_sigma: float | None) -> CalibrationState:
+    """A node's state; with `scale_sigma` an active calibration of the true λ with its σ."""
+    state = CalibrationState(CalibrationStore(tmp_path / "store"))
+    if scale_sigma is not None:
+        state.activate(Calibration(method="none", scale=CAMERA.scale_m_per_px,
+                                   extra={"scale_sigma": scale_sigma}))  # fmt: skip
+    return state
+
+
+def _identify(tmp_path, sessions, state, path, error_model):
+    roots = DataRoots(
+        {"store": tmp_path / "store", "sessions": sessions}, default="store", create=True
+    )
+    runner = IdentificationRunner()
+    try:
+        out = identify_dataset(
+            IdentifyRequest("classical", path, seed=SEED), roots, state, runner,
+            timeout=300.0, error_model=error_model,
+        )  # fmt: skip
+    finally:
+        runner.shutdown()
+    assert out.success, out.message
+    return out
+
+
+def _held_out_error_px(cal: Calibration) -> float:
+    """Largest |predicted − true| image point [px] at Θ no calibration used (15° + k·60°)."""
+    g = np.linspace(240e-6, 360e-6, 3)
+    gx, gy, gt = np.meshgrid(g, g - 90e-6, np.radians([15.0, 75.0, 135.0, 195.0, 255.0, 315.0]))
+    x, y, theta = gx.ravel(), gy.ravel(), gt.ravel()
+    ext = cal.extended()
+    if ext is not None:
+        w = ext.image_point(x, y, theta)
+    else:
+        kin = KinematicParameters(cal.gamma, cal.length, cal.tau)
+        cam = CameraParameters(cal.scale, cal.zeta, cal.u0, cal.v0)
+        w = robot_to_image(tool_tip_position(x, y, theta, kin), cam)
+    return float(np.max(np.linalg.norm(w - _true_image(x, y, theta), axis=-1)))
+
+
+def test_plain_identify_has_lambdas_sigma_exactly_as_classical_calibrate(dataset, tmp_path):
+    sessions, arrays = dataset
+    state = _state(tmp_path, SCALE_SIGMA)
+    cal = _identify(tmp_path, sessions, state, "no-scale.csv", "plain").calibration
+    assert cal.parameter_names == ("gamma", "length", "tau", "zeta", "u0", "v0", "scale")
+    assert cal.sigma("scale") == pytest.approx(SCALE_SIGMA, rel=1e-9)
+    assert cal.extended_model is None
+    # ClassicalCalibrate's own step on the same identification gives the same covariance
+    ident = identify_classical(*arrays, CAMERA.scale_m_per_px, seed=SEED)
+    six = Calibration.from_identification(ident)
+    same, model = classical_model_for(state, "plain", six, arrays)
+    assert model is None
+    np.testing.assert_allclose(cal.covariance_matrix(), same.covariance_matrix(), rtol=1e-9)
+    # λ's own σ widens L's, u0's and v0's: λ is no longer taken as exact
+    for name in ("length", "u0", "v0"):
+        assert cal.sigma(name) > six.sigma(name), name
+
+
+def test_lambdas_sigma_unknown_keeps_the_six_names_and_says_so(dataset, tmp_path):
+    sessions, _ = dataset
+    out = _identify(tmp_path, sessions, _state(tmp_path, None), "with-scale.csv", "plain")
+    assert out.calibration.parameter_names == ("gamma", "length", "tau", "zeta", "u0", "v0")
+    assert "lambda's sigma unknown" in out.message
+
+
+def test_extended_identify_selects_the_extended_model_and_beats_plain_on_truth(dataset, tmp_path):
+    sessions, _ = dataset
+    state = _state(tmp_path, SCALE_SIGMA)
+    plain = _identify(tmp_path, sessions, state, "no-scale.csv", "plain").calibration
+    out = _identify(tmp_path, sessions, state, "no-scale.csv", "extended")
+    cal = out.calibration
+    assert "scale" in cal.parameter_names
+    ext = cal.extended()
+    assert ext is not None, cal.extra.get("extended_model_note")
+    assert "rotary_1" in ext.terms, [r.reason for r in ext.reports]
+    assert f"terms {list(ext.terms)}" in out.message
+    plain_px, extended_px = _held_out_error_px(plain), _held_out_error_px(cal)
+    assert extended_px < 0.5 * plain_px, (plain_px, extended_px)
+    assert extended_px * CAMERA.scale_m_per_px < 0.5e-6, extended_px
+    assert math.isfinite(plain_px)
