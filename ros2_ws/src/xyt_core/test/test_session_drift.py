@@ -242,3 +242,61 @@ def test_the_applied_drift_estimate_moves_an_extended_model_and_widens_the_predi
     # not compensated: no covariance
     state.conditions = lambda: (7200.0, math.nan)
     assert state.compensated_with_covariance() == (state.active, None)
+
+
+def test_the_drift_estimate_is_cached_per_calibration_and_refitted_when_its_history_changes(
+    tmp_path, monkeypatch
+):
+    """drift_estimate parses and fits the active calibration's drift model once (not per
+    FK/IK/MoveToolTip call): the same numbers as a fresh DriftModel.predict, refitted after
+    a re-anchor (a new calibration), another calibration, or a history changed in place."""
+    fits = []
+    real_fit = DriftModel.fit
+
+    def counting(self):
+        fits.append(1)
+        return real_fit(self)
+
+    cov = tuple(tuple(r) for r in np.diag([1e-16, 1e-16, 1e-4, 1e-4]))
+    model = DriftModel(t_ref_s=0.0, temperature_ref_k=T_REF)
+    model.add(DriftObservation(3600.0, (0.2e-6, 0.1e-6, 0.8, -0.4), cov, T_REF + 2.0))
+    conditions = Conditions()
+    state = CalibrationState(CalibrationStore(tmp_path), conditions=conditions)
+    state.activate(_truth_calibration().with_updates(drift_model=model.to_dict()))
+    monkeypatch.setattr(DriftModel, "fit", counting)
+
+    def expected(m: DriftModel, t: float, temp: float):
+        """A fresh parse and fit of the history, uncounted."""
+        return real_fit(DriftModel.from_dict(m.to_dict())).predict(t, temp)
+
+    for t, temp in ((1000.0, T_REF + 0.5), (5000.0, T_REF + 1.5), (9000.0, T_REF - 1.0)):
+        conditions.t, conditions.temperature = t, temp
+        got = state.drift_estimate()
+        want = expected(model, t, temp)
+        np.testing.assert_array_equal(got[0], want[0])  # identical, not merely close
+        np.testing.assert_array_equal(got[1], want[1])
+        assert state.compensated()[1]
+    assert len(fits) == 1, "parsed and fitted once for the same calibration"
+
+    # a re-anchor adds an observation: a new calibration object, refitted
+    model.add(DriftObservation(7200.0, (0.5e-6, 0.2e-6, 1.5, -0.9), cov, T_REF + 3.0))
+    model.add(DriftObservation(8000.0, (0.6e-6, 0.3e-6, 1.8, -1.0), cov, T_REF + 3.5))
+    state.activate(state.active.with_updates(drift_model=model.to_dict()))
+    got = state.drift_estimate()
+    np.testing.assert_array_equal(got[0], expected(model, conditions.t, conditions.temperature)[0])
+    assert len(fits) == 2
+
+    # the history changed in place (same objects): refitted too
+    obs = DriftObservation(8500.0, (0.9e-6, 0.4e-6, 2.5, -1.4), cov, T_REF + 4.0)
+    model.add(obs)
+    state.active.drift_model["observations"].append(obs.to_dict())
+    got = state.drift_estimate()
+    np.testing.assert_array_equal(got[0], expected(model, conditions.t, conditions.temperature)[0])
+    assert len(fits) == 3
+
+    # another calibration without a drift history: no estimate; back to one with: refitted
+    state.activate(_truth_calibration())
+    assert state.drift_estimate() is None
+    state.activate(_truth_calibration().with_updates(drift_model=model.to_dict()))
+    assert state.drift_estimate() is not None
+    assert len(fits) == 4

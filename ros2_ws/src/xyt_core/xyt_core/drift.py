@@ -49,6 +49,7 @@ __all__ = [
     "DRIFT_COMPONENTS",
     "DRIFT_MODEL_VERSION",
     "DriftError",
+    "DriftFit",
     "DriftModel",
     "DriftObservation",
     "ReanchorDesign",
@@ -372,39 +373,36 @@ class DriftModel:
         return ["temperature", "time"] if temps else ["time"]
 
     def _row(self, t_s: float, temperature_k: float, regs: list[str]) -> np.ndarray:
-        row = []
-        for r in regs:
-            if r == "time":
-                row.append((t_s - self.t_ref_s) / 3600.0)
-            else:
-                if not math.isfinite(temperature_k):
-                    raise DriftError("the drift model uses temperature: give the temperature")
-                row.append(temperature_k - self.temperature_ref_k)
-        return np.array(row)
+        return _regressor_row(self.t_ref_s, self.temperature_ref_k, t_s, temperature_k, regs)
+
+    def fit(self) -> DriftFit:
+        """The weighted least-squares fit of δ per component on the regressors (time, and
+        temperature when it changed): what `predict` evaluates, independent of t and T."""
+        regs = self._regressors()
+        p = len(regs)
+        beta, cov = np.zeros((4, p)), np.zeros((4, p, p))
+        if regs:
+            rows = np.stack([self._row(o.t_s, o.temperature_k, regs) for o in self.observations])
+            for c in range(4):
+                y = np.array([o.offset[c] for o in self.observations])
+                w = 1.0 / np.array([o.covariance[c][c] for o in self.observations])
+                info = (rows * w[:, None]).T @ rows
+                try:
+                    cov[c] = np.linalg.inv(info)
+                except np.linalg.LinAlgError:
+                    cov[c] = np.linalg.pinv(info)
+                beta[c] = cov[c] @ (rows * w[:, None]).T @ y
+        return DriftFit(
+            self.t_ref_s, self.temperature_ref_k, tuple(self.calibration_sigma), tuple(regs),
+            beta, cov, len(self.observations),
+        )  # fmt: skip
 
     def predict(self, t_s: float, temperature_k: float = math.nan) -> tuple[np.ndarray, np.ndarray]:
         """Predicted δ (4,) and its covariance (4, 4, diagonal per component) at t and T.
 
         The model passes through δ = 0 at the calibration (no intercept), so one
         re-anchor already gives a slope; the calibration's own σ weighs that point."""
-        regs = self._regressors()
-        if not regs:
-            return np.zeros(4), np.diag(np.square(self.calibration_sigma))
-        rows = np.stack([self._row(o.t_s, o.temperature_k, regs) for o in self.observations])
-        g = self._row(t_s, temperature_k, regs)
-        mean, var = np.zeros(4), np.zeros(4)
-        for c in range(4):
-            y = np.array([o.offset[c] for o in self.observations])
-            w = 1.0 / np.array([o.covariance[c][c] for o in self.observations])
-            info = (rows * w[:, None]).T @ rows
-            try:
-                cov = np.linalg.inv(info)
-            except np.linalg.LinAlgError:
-                cov = np.linalg.pinv(info)
-            beta = cov @ (rows * w[:, None]).T @ y
-            mean[c] = float(g @ beta)
-            var[c] = float(g @ cov @ g) + self.calibration_sigma[c] ** 2
-        return mean, np.diag(var)
+        return self.fit().predict(t_s, temperature_k)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -447,3 +445,44 @@ class DriftModel:
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise DriftError(f"drift_model is malformed ({type(exc).__name__})") from None
         return model
+
+
+def _regressor_row(
+    t_ref_s: float, temperature_ref_k: float, t_s: float, temperature_k: float, regs: Any
+) -> np.ndarray:
+    row = []
+    for r in regs:
+        if r == "time":
+            row.append((t_s - t_ref_s) / 3600.0)
+        else:
+            if not math.isfinite(temperature_k):
+                raise DriftError("the drift model uses temperature: give the temperature")
+            row.append(temperature_k - temperature_ref_k)
+    return np.array(row)
+
+
+@dataclass(frozen=True)
+class DriftFit:
+    """A fitted `DriftModel` (``DriftModel.fit``): per component c, δ_c = g(t, T)·β_c with
+    covariance g Σ_c gᵀ + σ_cal,c² (g: the regressor row); evaluating it is cheap."""
+
+    t_ref_s: float
+    temperature_ref_k: float
+    calibration_sigma: tuple[float, ...]
+    regressors: tuple[str, ...]
+    beta: np.ndarray  # (4, p)
+    covariance: np.ndarray  # (4, p, p)
+    observations: int
+
+    def predict(self, t_s: float, temperature_k: float = math.nan) -> tuple[np.ndarray, np.ndarray]:
+        """δ (4,) and its covariance (4, 4) at t [s] and T [K] (DriftError: T needed)."""
+        if not self.regressors:
+            return np.zeros(4), np.diag(np.square(self.calibration_sigma))
+        g = _regressor_row(
+            self.t_ref_s, self.temperature_ref_k, t_s, temperature_k, self.regressors
+        )
+        mean, var = np.zeros(4), np.zeros(4)
+        for c in range(4):
+            mean[c] = float(g @ self.beta[c])
+            var[c] = float(g @ self.covariance[c] @ g) + self.calibration_sigma[c] ** 2
+        return mean, np.diag(var)

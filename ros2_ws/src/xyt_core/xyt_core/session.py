@@ -36,7 +36,7 @@ import numpy as np
 
 from xyt_core.calibration_store import Calibration, CalibrationStore
 from xyt_core.dataset import DatasetError, DatasetWriter
-from xyt_core.drift import DriftError, DriftModel, apply_offset
+from xyt_core.drift import DriftError, DriftFit, DriftModel, apply_offset
 from xyt_core.identification import IdentificationCancelled
 from xyt_core.kinematics import CameraParameters, JointLimits, KinematicParameters
 from xyt_core.procedures import (
@@ -197,6 +197,8 @@ class CalibrationState:
         self.scale_sigma: tuple[float, float] | None = None  # (λ, its σ) [m/px], last scale path
         self.busy: str | None = None  # the sequence running, if any
         self._busy_lock = threading.Lock()
+        #: (calibration, drift history key, its fitted drift model): `_drift_fit`
+        self._drift_cache: tuple[Calibration, tuple[Any, ...], DriftFit | None] | None = None
 
     def load(self) -> Calibration | None:
         """Make the store's calibration active (CalibrationFileError if it is not physical)."""
@@ -264,16 +266,37 @@ class CalibrationState:
             cal = self.active
         if cal is None or not cal.drift_model:
             return None
+        fit = self._drift_fit(cal)
+        if fit is None or not fit.observations:
+            return None
         now_t, now_temp = self.now()
         t = now_t if t_s is None else float(t_s)
         temp = now_temp if temperature_k is None else float(temperature_k)
         try:
-            model = DriftModel.from_dict(cal.drift_model)
-            if not model.observations:
-                return None
-            return model.predict(t, temp)
+            return fit.predict(t, temp)
         except DriftError:
             return None
+
+    def _drift_fit(self, cal: Calibration) -> DriftFit | None:
+        """`cal`'s drift model fitted (None: malformed), cached on the calibration object,
+        its drift_model dict and the history's length and last time: a new calibration, a
+        re-anchor (a new calibration object) or a history changed in place refits it."""
+        doc = cal.drift_model
+        history = doc.get("observations") if isinstance(doc, dict) else None
+        ok = isinstance(history, list) and history and isinstance(history[-1], dict)
+        key = (id(doc), len(history) if isinstance(history, list) else -1,
+               repr(history[-1].get("t_s")) if ok else None)  # fmt: skip
+        with self.lock:
+            cached = self._drift_cache
+            if cached is not None and cached[0] is cal and cached[1] == key:
+                return cached[2]
+        try:
+            fit: DriftFit | None = DriftModel.from_dict(doc).fit()
+        except DriftError:
+            fit = None
+        with self.lock:
+            self._drift_cache = (cal, key, fit)  # holds cal: its id is not reused meanwhile
+        return fit
 
     def compensated(self, cal: Calibration | None = None) -> tuple[Calibration | None, bool]:
         """`cal` (default: the active one) with the drift model's current estimate applied
