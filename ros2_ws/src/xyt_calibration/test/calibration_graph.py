@@ -3,7 +3,9 @@
 `calibration_graph` starts `SimGraph` (sim_stage, sim_camera, vision_node,
 calibration_node as processes), waits until it serves, and gives a sim-time
 `RosHarness` and a `CalibrationClient` on its own node and single-threaded spinner
-(as self_calib has it); everything is stopped on exit, whatever happened.
+(as self_calib has it), every one of its action clients warmed up (`warm_up` with
+`REFUSED_GOALS`), so no test's first goal can lose its response; everything is stopped
+on exit, whatever happened.
 """
 
 from __future__ import annotations
@@ -15,12 +17,24 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from action_msgs.msg import GoalStatus
 from rclpy.node import Node
 from xyt_calibration.self_calib import CalibrationClient
 from xyt_calibration.sim_graph import SimGraph
 from xyt_common.rclpy_fixes import Spinner
 from xyt_testing.ros import RosHarness, wait_future
 from xyt_testing.wait import WaitTimeout
+
+#: per CalibrationClient action, goal fields the node refuses before anything moves or is
+#: collected (accepted, then aborted "refused: ..."), whatever calibration is active
+REFUSED_GOALS: dict[str, dict[str, Any]] = {
+    "scale": {"width": -1.0},  # rectangle sides must be > 0
+    "self": {"poses": 1},  # needs at least 3 poses
+    "classical": {"squares": 5, "measurements": 1},  # one measurement per square at least
+    "validate": {"model": "warm-up"},  # model must be 'self', 'classical' or empty
+    "move": {"frame": "warm-up", "theta": float("nan")},  # finite target, known frame
+    "reanchor": {"poses": 1},  # needs at least 3 poses (or a calibration)
+}
 
 
 @dataclass
@@ -57,7 +71,10 @@ def calibration_graph(
         ros = RosHarness(f"{name}_test", use_sim_time=True)
         client_node = Node(f"{name}_test_client", context=ros.context)
         spinner = Spinner(client_node)
-        yield RunningGraph(graph, ros, CalibrationClient(client_node))
+        client = CalibrationClient(client_node)
+        for kind, refused in REFUSED_GOALS.items():
+            warm_up(client, kind, **refused)
+        yield RunningGraph(graph, ros, client)
     finally:
         if spinner is not None:
             spinner.stop()
@@ -86,6 +103,10 @@ def warm_up(client: CalibrationClient, kind: str, tries: int = 6, **refused: Any
                                  f"{kind} warm-up goal response")  # fmt: skip
         except WaitTimeout:
             continue
-        wait_future(handle.get_result_async(), 60.0, f"{kind} warm-up result")
+        assert handle.accepted, f"{kind} warm-up goal rejected"
+        response = wait_future(handle.get_result_async(), 60.0, f"{kind} warm-up result")
+        # a warm-up goal that ran would have moved the stages: it must have been refused
+        assert response.status == GoalStatus.STATUS_ABORTED, (kind, response.result.message)
+        assert response.result.message.startswith("refused: "), (kind, response.result.message)
         return
     raise AssertionError(f"no answer to {tries} {kind} warm-up goals")

@@ -17,7 +17,7 @@ import pytest
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
 from action_msgs.msg import GoalStatus  # noqa: E402
-from calibration_graph import calibration_graph, data_params, warm_up  # noqa: E402
+from calibration_graph import calibration_graph, data_params  # noqa: E402
 from xyt_calibration.demo import read_truth  # noqa: E402
 from xyt_core.dataset import DatasetWriter, read_dataset  # noqa: E402
 from xyt_core.sequences import self_calibration_poses  # noqa: E402
@@ -53,7 +53,6 @@ def _interrupted(sim, after: int):
     """A self-calibration cancelled once `after` poses are done: its result."""
     client = sim["client"]
     seen: list = []
-    warm_up(client, "self", poses=1)  # refused (< 3 poses): the goal below is answered
     handle = wait_future(
         client.clients["self"].send_goal_async(
             client.goal("self", **GOAL), feedback_callback=lambda m: seen.append(m.feedback)
