@@ -4,7 +4,11 @@ Reanchor (apply) brings it back; refusal without a calibration; FK applies the d
 
 The simulator's budget is the ideal one with a warm-up that waits (start_s far negative:
 ΔT = 0) until the test sets sim_stage's `warmup_now`; then +1 K with a 15 s time constant
-(the simulator's thermal model moves the tool and the camera; truth from xyt_sim)."""
+(the simulator's thermal model moves the tool and the camera; truth from xyt_sim).
+
+The periodic drift check (`drift_check_period`) on the same graph: a negative period is
+refused, a short one re-anchors by itself (the history grows on /xyt_calibration/drift
+and in the calibration), never while a sequence runs."""
 
 from __future__ import annotations
 
@@ -21,8 +25,10 @@ from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Temperature  # noqa: E402
+from xyt_core.dataset import read_dataset  # noqa: E402
 from xyt_interfaces.msg import DriftEstimate  # noqa: E402
-from xyt_interfaces.srv import ForwardKinematics  # noqa: E402
+from xyt_interfaces.srv import ForwardKinematics, GetCalibration  # noqa: E402
+from xyt_testing.wait import wait_for  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -40,6 +46,10 @@ thermal:
   camera_drift_m_per_k: 1.0e-6
 """
 TARGET = (520.0, 400.0)
+DRIFT_QOS = QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                       reliability=ReliabilityPolicy.RELIABLE)  # fmt: skip
+#: [s, node clock] the drift check's period in the test (10 s of wall time = 100 s at 10x)
+CHECK_PERIOD_S = 8.0
 
 
 @pytest.fixture(scope="module")
@@ -110,10 +120,8 @@ def test_reanchor_after_a_1_kelvin_warm_up_restores_move_tool_tip(sim):
 
     # the history topic and the services apply the model
     drift = ros.wait_for_message(
-        DriftEstimate, "/xyt_calibration/drift", lambda m: m.source == "reanchor",
-        qos=QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                       reliability=ReliabilityPolicy.RELIABLE),
-    )  # fmt: skip
+        DriftEstimate, "/xyt_calibration/drift", lambda m: m.source == "reanchor", qos=DRIFT_QOS
+    )
     assert list(drift.offset) == pytest.approx(list(re.offset))
     assert drift.temperature_k == pytest.approx(REF_C + 273.15 + 1.0, abs=0.01)
     fk = ros.call(ForwardKinematics, "/xyt_calibration/forward_kinematics",
@@ -121,3 +129,59 @@ def test_reanchor_after_a_1_kelvin_warm_up_restores_move_tool_tip(sim):
     assert fk.success and fk.drift_compensated
     assert (fk.u, fk.v) == pytest.approx(TARGET, abs=0.3)  # at the joints reached
     assert math.isfinite(re.residual_rms_px)
+
+
+def _set_node(ros, **values):
+    """Set calibration_node parameters; the SetParametersResult of the first."""
+    params = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+    response = ros.call(SetParameters, "/calibration_node/set_parameters",
+                        SetParameters.Request(parameters=params))  # fmt: skip
+    return response.results[0]
+
+
+def _observations(ros) -> int:
+    got = ros.call(GetCalibration, "/xyt_calibration/get_calibration", GetCalibration.Request())
+    assert got.success, got.message
+    return int(got.calibration.drift_observations)
+
+
+def _stamp_s(msg) -> float:
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def test_periodic_drift_check_reanchors_by_itself_but_never_during_a_sequence(sim):
+    ros, client, _temps, _graph = sim
+    got = ros.call(GetCalibration, "/xyt_calibration/get_calibration", GetCalibration.Request())
+    if not (got.success and got.calibration.method == "classical"):  # run on its own
+        assert run(client, "scale", repetitions=1, apply=True)[0] == GoalStatus.STATUS_SUCCEEDED
+        status, result = run(client, "classical", measurements=40, seed=3, apply=True)
+        assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+
+    bad = _set_node(ros, drift_check_period=-5.0)
+    assert not bad.successful
+    assert "drift_check_period" in bad.reason and ">= 0" in bad.reason, bad.reason
+
+    drift = ros.collect(DriftEstimate, "/xyt_calibration/drift", DRIFT_QOS)
+    checks = lambda: [m for m in list(drift) if m.source == "check"]  # noqa: E731
+    assert not checks(), "no check while the period is 0 (off)"
+    before = _observations(ros)
+    try:
+        assert _set_node(ros, drift_check_period=CHECK_PERIOD_S).successful
+        wait_for(lambda: checks(), 300.0, "a periodic drift check")
+        wait_for(lambda: _observations(ros) > before, 60.0, "the drift history to grow")
+
+        # a sequence longer than two periods: no check inside it (the busy lock)
+        for _ in range(5):  # a check running at the goal's arrival refuses it: send again
+            status, seq = run(client, "classical", measurements=40, seed=4, apply=False)
+            if not (status == GoalStatus.STATUS_ABORTED and "is running" in seq.message):
+                break
+        assert status == GoalStatus.STATUS_SUCCEEDED, seq.message
+        stamps = read_dataset(seq.dataset_path).stamp
+        start, end = float(np.nanmin(stamps)), float(np.nanmax(stamps))
+        assert end - start > 2 * CHECK_PERIOD_S, (start, end)  # else the test proves nothing
+        # ... and the check still on: one comes after the sequence
+        wait_for(lambda: any(_stamp_s(m) > end for m in checks()), 300.0, "a check after it")
+        inside = [_stamp_s(m) for m in checks() if start <= _stamp_s(m) <= end]
+        assert not inside, (start, end, inside)
+    finally:
+        assert _set_node(ros, drift_check_period=0.0).successful
