@@ -5,6 +5,10 @@ Reanchor (apply) brings it back; refusal without a calibration; FK applies the d
 The simulator's budget is the ideal one with a warm-up that waits (start_s far negative:
 ΔT = 0) until the test sets sim_stage's `warmup_now`; then +1 K with a 15 s time constant
 (the simulator's thermal model moves the tool and the camera; truth from xyt_sim).
+Restored means within the predicted σ: the RMS over the moves of each restored error
+against the cold mean, whitened by the predicted covariance of that difference (the
+re-anchor's own error plus both measurements' noise; the cold model's error cancels), is
+at most 1.
 
 The periodic drift check (`drift_check_period`) on the same graph: a negative period is
 refused, a short one re-anchors by itself (the history grows on /xyt_calibration/drift
@@ -26,6 +30,11 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Temperature  # noqa: E402
 from xyt_core.dataset import read_dataset  # noqa: E402
+from xyt_core.drift import (  # noqa: E402
+    REANCHOR_NOISE,
+    measurement_covariance_px2,
+    shift_covariance_px2,
+)
 from xyt_interfaces.msg import DriftEstimate  # noqa: E402
 from xyt_interfaces.srv import ForwardKinematics, GetCalibration  # noqa: E402
 from xyt_testing.wait import wait_for  # noqa: E402
@@ -70,6 +79,31 @@ def run(client, kind, timeout=300.0, **fields):
     return client.run(kind, client.goal(kind, **fields), None, timeout)
 
 
+#: MoveToolTips (measured) to TARGET before the drift and after the re-anchor
+MOVES = 6
+
+
+def _moves(client) -> list:
+    """MOVES MoveToolTip (image frame, measured) to TARGET at Θ = 0: their results."""
+    out = []
+    for _ in range(MOVES):
+        status, result = run(client, "move", frame="image", a=TARGET[0], b=TARGET[1],
+                             measure=True)  # fmt: skip
+        assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+        out.append(result)
+    return out
+
+
+def _difference_covariance(re, base: dict, after, n_cold: int) -> np.ndarray:
+    """Predicted covariance [px²] of one restored MoveToolTip error minus the mean of
+    `n_cold` cold ones at the same target: the re-anchor's δ covariance as an image shift at
+    Θ = 0 (its theta_start) plus one centroid measurement's (repeatability through J_q, the
+    centroid σ: the noise model the re-anchor's covariance assumes) times 1 + 1/n_cold."""
+    shift = shift_covariance_px2(np.reshape(re.covariance, (4, 4)), 0.0, base)
+    meas = measurement_covariance_px2(after.x, after.y, 0.0, base, REANCHOR_NOISE)
+    return shift + (1.0 + 1.0 / n_cold) * meas
+
+
 def image_error(result) -> np.ndarray:
     """Measured minus target [px] of a MoveToolTip in the image frame."""
     return np.array([result.u - TARGET[0], result.v - TARGET[1]])
@@ -85,11 +119,11 @@ def test_reanchor_after_a_1_kelvin_warm_up_restores_move_tool_tip(sim):
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     status, result = run(client, "classical", measurements=40, seed=3, apply=True)
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
-    scale = result.calibration.scale
-    status, cold = run(client, "move", frame="image", a=TARGET[0], b=TARGET[1], measure=True)
-    assert status == GoalStatus.STATUS_SUCCEEDED, cold.message
+    cal = result.calibration
+    scale = cal.scale
+    colds = _moves(client)
     assert temps and temps[-1].temperature == pytest.approx(REF_C, abs=1e-6)
-    assert not cold.drift_compensated
+    assert not any(c.drift_compensated for c in colds)
 
     warm_up = Parameter("warmup_now", value=True).to_parameter_msg()
     response = ros.call(SetParameters, "/sim_stage/set_parameters",
@@ -100,7 +134,8 @@ def test_reanchor_after_a_1_kelvin_warm_up_restores_move_tool_tip(sim):
                          lambda m: m.temperature > REF_C + 0.995, timeout=120.0)  # fmt: skip
     status, warm = run(client, "move", frame="image", a=TARGET[0], b=TARGET[1], measure=True)
     assert status == GoalStatus.STATUS_SUCCEEDED, warm.message
-    drifted = np.hypot(*(image_error(warm) - image_error(cold))) * scale
+    cold_mean = np.mean([image_error(c) for c in colds], axis=0)
+    drifted = np.hypot(*(image_error(warm) - cold_mean)) * scale
     assert drifted > 0.5e-6, drifted  # 1 K moves the tool tip by about a micrometre
 
     status, re = run(client, "reanchor", apply=True)
@@ -109,13 +144,18 @@ def test_reanchor_after_a_1_kelvin_warm_up_restores_move_tool_tip(sim):
     assert re.calibration.drift_observations == 1 and len(re.calibration.drift_offset) == 4
     assert re.tool_drift_m == pytest.approx(0.46e-6, abs=4 * re.tool_drift_sigma_m + 0.1e-6)
 
-    status, after = run(client, "move", frame="image", a=TARGET[0], b=TARGET[1], measure=True)
-    assert status == GoalStatus.STATUS_SUCCEEDED, after.message
-    assert after.drift_compensated
-    # The error is back to the cold one within 3 predicted sigma of the re-anchor's tip shift
-    # (at theta 0, its theta_start) plus two frames' centroid noise (ideal budget: < 0.05 px).
-    back = np.hypot(*(image_error(after) - image_error(cold))) * scale
-    assert back <= 3 * re.tip_shift_sigma_m + 2 * 0.05 * scale, (back, re.tip_shift_sigma_m)
+    afters = _moves(client)
+    after = afters[-1]
+    assert all(a.drift_compensated for a in afters)
+    # Each restored error against the cold mean, whitened by its predicted covariance
+    # (`_difference_covariance`): the re-anchor's own error at Θ = 0 plus the measurement
+    # noise of the move and of the cold mean; the cold model's own error cancels.
+    base = {n: getattr(cal, n) for n in ("gamma", "length", "tau", "scale", "zeta", "u0", "v0")}
+    cov = _difference_covariance(re, base, after, len(colds))
+    diffs = np.array([image_error(a) - cold_mean for a in afters])
+    whitened_rms = math.sqrt(np.mean([d @ np.linalg.solve(cov, d) for d in diffs]) / 2)
+    back = np.hypot(*diffs.mean(axis=0)) * scale
+    assert whitened_rms <= 1.0, (whitened_rms, diffs, cov)
     assert back < drifted / 3
 
     # the history topic and the services apply the model

@@ -60,6 +60,8 @@ __all__ = [
     "design_reanchor",
     "estimate_reanchor",
     "length_and_sigma",
+    "measurement_covariance_px2",
+    "shift_covariance_px2",
 ]
 
 DRIFT_COMPONENTS = ("tool_x_m", "tool_y_m", "u0_px", "v0_px")
@@ -156,9 +158,36 @@ class ReanchorResult:
 
     def tip_covariance_px2(self, theta: float, base: Mapping[str, float]) -> np.ndarray:
         """Covariance (2×2, px²) of the image point shift at Θ from the re-anchor's δ."""
-        kin, cam = _base(base)
-        j = _design_matrix(np.array([theta]), kin, cam)[0]
-        return j @ self.covariance @ j.T
+        return shift_covariance_px2(self.covariance, theta, base)
+
+
+def shift_covariance_px2(
+    covariance: ArrayLike, theta: float, base: Mapping[str, float]
+) -> np.ndarray:
+    """Covariance (2×2, px²) of the image point shift δw = R Rot(Θ − γ) d / λ + δw0 at Θ
+    from a 4×4 covariance of δ (DRIFT_COMPONENTS); `base`: the calibration's parameters."""
+    kin, cam = _base(base)
+    j = _design_matrix(np.array([theta]), kin, cam)[0]
+    return j @ np.asarray(covariance, float) @ j.T
+
+
+def measurement_covariance_px2(
+    x: float,
+    y: float,
+    theta: float,
+    base: Mapping[str, float],
+    noise: NoiseModel = REANCHOR_NOISE,
+    frames: int = 1,
+) -> np.ndarray:
+    """Covariance (2×2, px²) of one measured centroid of the tool tip at joints (x, y, Θ)
+    under `noise` (the model a re-anchor weighs its poses with): the positioning
+    repeatability through J_q (eq. 1) into the image (eq. 8) plus the centroid's σ² / frames."""
+    kin, cam = _base(base)
+    cov = _measurement_cov(
+        np.atleast_1d(float(x)), np.atleast_1d(float(y)), np.atleast_1d(float(theta)),
+        kin, cam, noise, frames,
+    )  # fmt: skip
+    return np.asarray(cov).reshape(-1, 2, 2)[0]
 
 
 def length_and_sigma(vector: ArrayLike, covariance: ArrayLike) -> tuple[float, float]:
