@@ -7,7 +7,8 @@ Actions (feedback = progress; cancel stops the stages and keeps what was collect
 ``reanchor`` (issue 11: a few poses re-estimate the drift against the active calibration;
 with apply the drift model stored in the calibration gains it, and forward/inverse
 kinematics, MoveToolTip and validation apply its current estimate at the bench
-temperature of ``temperature_topic``; ``drift_check_period`` re-anchors periodically).
+temperature of ``temperature_topic``; ``drift_check_period`` re-anchors periodically;
+with ``validation_drift`` a classical validation is a drift observation too).
 Services: ``identify``, ``get_calibration``, ``load_calibration``,
 ``save_calibration``, ``forward_kinematics``, ``inverse_kinematics``
 (`calibration_services`). Topics: `calibration_outputs`.

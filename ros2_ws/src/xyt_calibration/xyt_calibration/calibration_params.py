@@ -75,6 +75,12 @@ PARAMETERS: dict[str, tuple[Any, str, float | None]] = {
         "[s, node clock] re-anchor (apply) this often while no sequence runs; 0 = off",
         0.0,
     ),
+    "validation_drift": (
+        False,
+        "a classical Validate of the active calibration feeds its mean image error (the tool "
+        "tip's offset at its Theta, sigma from the scatter) to the drift model as an observation",
+        None,
+    ),
     "error_model": (
         "plain",
         "'plain' or 'extended': a classical calibration also selects the extended error model "

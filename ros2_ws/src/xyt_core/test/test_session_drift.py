@@ -300,3 +300,67 @@ def test_the_drift_estimate_is_cached_per_calibration_and_refitted_when_its_hist
     state.activate(_truth_calibration().with_updates(drift_model=model.to_dict()))
     assert state.drift_estimate() is not None
     assert len(fits) == 4
+
+
+class ToolDriftedRig(FakeRig):
+    """FakeRig whose tool alone has drifted by TOOL_D (table frame): the camera stands still."""
+
+    def measure(self):
+        kin, _ = drifted_truth()
+        self.frames += 1
+        w = robot_to_image(tool_tip_position(*self.q, kin), CAMERA)
+        w = w + self.rng.normal(0, self.centroid_sigma, 2)
+        return CentroidSample(True, float(w[0]), float(w[1]), float(self.frames), ""), Joints(
+            *self.reading()
+        )
+
+
+def test_a_classical_validation_after_a_drift_feeds_the_drift_model_toward_the_truth(tmp_path):
+    """settings.validation_drift: the validation's mean image error becomes a drift
+    observation (the tool tip's offset at its Θ) that moves the estimate toward TOOL_D; off
+    by default."""
+    from xyt_core.session import SessionSettings
+
+    conditions = Conditions()
+    state = CalibrationState(CalibrationStore(tmp_path / "store"), conditions=conditions)
+    for d in ("sessions", "reports"):
+        (tmp_path / d).mkdir()
+
+    def session(sequence, rig, **settings):
+        return CalibrationSession(
+            sequence, rig, state, RUNNER, sessions_dir=tmp_path / "sessions",
+            reports_dir=tmp_path / "reports", settings=SessionSettings(**settings),
+        )  # fmt: skip
+
+    state.activate(Calibration(method="none", scale=CAMERA.scale))
+    cal = (
+        session("classical", FakeRig(seed=5))
+        .run(run_classical, ClassicalRequest(measurements=200, seed=2, apply=True))
+        .calibration
+    )
+    conditions.t, conditions.temperature = 1600.0, T_REF + 1.0
+    theta = 1.2  # [rad] not 0: the offset is turned from the image into the table frame
+    request = ValidateRequest(cycles=5, theta=theta)
+    off = session("validate", ToolDriftedRig(seed=4)).run(run_validate, request)
+    assert off.drift is None and state.active is cal  # off by default
+
+    out = session("validate", ToolDriftedRig(seed=4), validation_drift=True).run(
+        run_validate, request
+    )
+    assert out.drift is not None and out.drift.source == "sequence"
+    assert "drift observation" in out.message
+    estimate, cov = state.drift_estimate()
+    sigma = np.sqrt(np.diag(cov)[:2])
+    # the calibration's own tool-tip error at these points bounds what the estimate can see
+    own = image_error(cal, (TRUE, CAMERA), TARGETS, theta).mean(axis=0) * CAMERA.scale
+    assert np.hypot(*(estimate[:2] - TOOL_D)) < 0.25 * np.hypot(*TOOL_D), (estimate, TOOL_D)
+    np.testing.assert_allclose(estimate[:2], TOOL_D, atol=float(4 * sigma.max() + np.hypot(*own)))
+    stored = DriftModel.from_dict(read_calibration(state.active_path).drift_model)
+    assert [o.source for o in stored.observations] == ["sequence"]
+    # compensated, the tool tip at the validation's Θ is back near the drifted truth
+    compensated, applied = state.compensated()
+    assert applied
+    kin, _ = drifted_truth()
+    before = np.abs(image_error(cal, (kin, CAMERA), TARGETS, theta)).max()
+    after = np.abs(image_error(compensated, (kin, CAMERA), TARGETS, theta)).max()
+    assert after < before / 3, (before, after)

@@ -61,6 +61,7 @@ __all__ = [
     "estimate_reanchor",
     "length_and_sigma",
     "measurement_covariance_px2",
+    "sequence_observation",
     "shift_covariance_px2",
 ]
 
@@ -75,6 +76,9 @@ REANCHOR_NOISE = NoiseModel(
 
 #: smallest temperature change [K] since the calibration that the model regresses on
 TEMPERATURE_MIN_CHANGE_K = 0.05
+#: variance [px²] of δu0, δv0 in an observation that cannot see them (measurements at one
+#: Θ: the tool and the image offsets are inseparable there): uninformative in the fit
+UNOBSERVED_PX2 = 1.0e4
 
 
 class DriftError(ValueError):
@@ -276,6 +280,43 @@ def estimate_reanchor(
         residual_rms_px=float(np.sqrt((after**2).sum() / n)),
         n_poses=n,
     )
+
+
+def sequence_observation(
+    errors_px: ArrayLike,
+    theta: float,
+    base: Mapping[str, float],
+    applied: ArrayLike | None,
+    t_s: float,
+    temperature_k: float = math.nan,
+) -> DriftObservation:
+    """A drift observation from a sequence's measured image errors (attained − commanded
+    [px], (N, 2)) at one Θ, measured through the calibration `base` with the drift estimate
+    `applied` (4,; None: none) already applied (issue 11: drift observations from sequences).
+
+    At one Θ a tool offset and an image offset move the image point alike; the mean error
+    ē is read as the tool tip's offset: d = (R Rot(Θ − γ) / λ)⁻¹ ē (eqs. 1, 8: the robot
+    frame offset λ Rᵀ ē in the table frame), covariance from the errors' scatter over √N;
+    δu0, δv0 keep the applied values with variance UNOBSERVED_PX2 (they are not observed).
+    """
+    kin, cam = _base(base)
+    e = np.asarray(errors_px, float).reshape(-1, 2)
+    if e.shape[0] < 2 or not np.all(np.isfinite(e)):
+        raise DriftError(f"a sequence's drift observation needs >= 2 finite errors, got {len(e)}")
+    if not math.isfinite(theta):
+        raise DriftError("a sequence's drift observation needs a finite Theta")
+    a_inv = np.linalg.inv(_design_matrix(np.array([theta]), kin, cam)[0][:, :2])
+    d = a_inv @ e.mean(axis=0)
+    cov_d = a_inv @ (np.cov(e.T) / e.shape[0]) @ a_inv.T
+    prior = np.zeros(4) if applied is None else np.asarray(applied, float).reshape(4)
+    cov = np.zeros((4, 4))
+    cov[:2, :2] = 0.5 * (cov_d + cov_d.T)
+    cov[2, 2] = cov[3, 3] = UNOBSERVED_PX2
+    offset = (prior[0] + d[0], prior[1] + d[1], prior[2], prior[3])
+    return DriftObservation(
+        float(t_s), tuple(float(v) for v in offset),
+        tuple(tuple(float(v) for v in row) for row in cov), float(temperature_k), "sequence",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)

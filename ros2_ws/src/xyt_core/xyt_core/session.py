@@ -476,6 +476,7 @@ class SessionSettings:
     error_model: str = "plain"  # "plain" or "extended" (issue 11: extended_model)
     repeatability_linear: float = 0.1e-6  # [m] 1σ end-of-move scatter of X, Y
     repeatability_rotary: float = 2e-6  # [rad] of Θ
+    validation_drift: bool = False  # a classical Validate feeds the drift model (issue 11)
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> SessionSettings:

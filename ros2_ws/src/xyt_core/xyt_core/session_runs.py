@@ -27,6 +27,7 @@ from xyt_core.bench_time import BenchTiming
 from xyt_core.calibration_store import Calibration
 from xyt_core.dataset import Dataset
 from xyt_core.design import Design, DesignError, design_classical, design_self_calibration
+from xyt_core.drift import DriftError, DriftObservation, length_and_sigma, sequence_observation
 from xyt_core.extended_model import (
     ROBOT_TERMS,
     ClassicalData,
@@ -800,6 +801,7 @@ class ValidationOutcome:
     dataset_path: str
     report_path: str
     message: str
+    drift: DriftObservation | None = None  # fed to the drift model (settings.validation_drift)
 
 
 def _validation_plan(session: CalibrationSession, req: ValidateRequest, model: str) -> Any:
@@ -817,8 +819,13 @@ def _validation_plan(session: CalibrationSession, req: ValidateRequest, model: s
 
 
 def run_validate(session: CalibrationSession, req: ValidateRequest) -> ValidationOutcome:
-    """ISO 9283 AP and RP of a model, its test points reached by inverse kinematics."""
-    cal, _ = session.state.compensated(session.state.model(req.model))  # drift applied
+    """ISO 9283 AP and RP of a model, its test points reached by inverse kinematics.
+
+    With settings.validation_drift, a classical validation of the active calibration also
+    feeds its mean image error to the drift model (``drift.sequence_observation``)."""
+    validated = session.state.model(req.model)
+    applied = session.state.drift_estimate()  # what `compensated` applies now
+    cal, _ = session.state.compensated(validated)  # drift applied
     model = cal.method
     plan = _validation_plan(session, req, model)
     if model == "classical" and not cal.has_image:
@@ -861,14 +868,59 @@ def run_validate(session: CalibrationSession, req: ValidateRequest) -> Validatio
     session.events.validated(iso.points, plan.frame, camera)
     report.add_dataset(session.dataset_path)
     report.add_validation(summary)
+    drift, note = _validation_drift(session, validated, plan, got.attained, applied)
+    if note:
+        report.add_note("drift", "Drift observation from this validation", note)
     report.write_summary()
     message = (
         f"{model} model{' (compensated)' if compensated else ''}, "
         f"{len(plan.points)} points x {plan.cycles} cycles: "
         f"AP max {summary.ap_max_m * 1e6:.3f} um, RP max {summary.rp_max_m * 1e6:.3f} um"
+        + (f"; {note}" if note else "")
     )
     return ValidationOutcome(
-        summary, plan.frame, plan.cycles, session.dataset_path, str(report.path), message
+        summary, plan.frame, plan.cycles, session.dataset_path, str(report.path), message, drift
+    )
+
+
+def _validation_drift(
+    session: CalibrationSession,
+    validated: Calibration,
+    plan: ValidationPlan,
+    attained: list[Any],
+    applied: tuple[np.ndarray, np.ndarray] | None,
+) -> tuple[DriftObservation | None, str]:
+    """With settings.validation_drift, the validation's drift observation added to the active
+    calibration's drift model (it becomes active with it), and a note; else (None, "").
+
+    Only a classical (image-frame) validation of the active calibration: its errors are
+    measured against that calibration at known joints. A self validation's camera is
+    located by the validation itself, which absorbs an image offset: not used."""
+    if not session.settings.validation_drift:
+        return None, ""
+    state = session.state
+    active, _ = state.snapshot()
+    if validated is not active or plan.frame != "image":
+        return None, "no drift observation: only a classical validation of the active one"
+    errors = np.concatenate(
+        [np.asarray(a, float) - np.asarray(p, float) for p, a in zip(plan.points, attained,
+                                                                      strict=True)]
+    )  # fmt: skip
+    t_s, temperature = state.now()
+    try:
+        obs = sequence_observation(errors, plan.theta, active.parameters,
+                                   None if applied is None else applied[0],
+                                   t_s if math.isfinite(t_s) else 0.0, temperature)  # fmt: skip
+        model = state.drift_model(active)
+        model.add(obs)
+    except DriftError as exc:
+        return None, f"no drift observation: {exc}"
+    session.activate(active.with_updates(drift_model=model.to_dict()))
+    d, cov = np.array(obs.offset[:2]), np.array(obs.covariance)[:2, :2]
+    size, sigma = length_and_sigma(d, cov)
+    return obs, (
+        f"drift observation: tool tip offset {size * 1e6:.3f} ± {sigma * 1e6:.3f} um against "
+        f"the calibration, the drift model now holds {len(model.observations)}"
     )
 
 
