@@ -57,8 +57,8 @@ thermal:
 TARGET = (520.0, 400.0)
 DRIFT_QOS = QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                        reliability=ReliabilityPolicy.RELIABLE)  # fmt: skip
-#: [s, node clock] the drift check's period in the test (10 s of wall time = 100 s at 10x)
-CHECK_PERIOD_S = 8.0
+#: [s, node clock] the drift check's period in the test (1.5 s of wall time at 10x)
+CHECK_PERIOD_S = 15.0
 
 
 @pytest.fixture(scope="module")
@@ -211,8 +211,8 @@ def test_periodic_drift_check_reanchors_by_itself_but_never_during_a_sequence(si
         wait_for(lambda: _observations(ros) > before, 60.0, "the drift history to grow")
 
         # a sequence longer than two periods: no check inside it (the busy lock)
-        for _ in range(5):  # a check running at the goal's arrival refuses it: send again
-            status, seq = run(client, "classical", measurements=40, seed=4, apply=False)
+        for _ in range(10):  # a check running at the goal's arrival refuses it: send again
+            status, seq = run(client, "classical", measurements=60, seed=4, apply=False)
             if not (status == GoalStatus.STATUS_ABORTED and "is running" in seq.message):
                 break
         assert status == GoalStatus.STATUS_SUCCEEDED, seq.message

@@ -341,7 +341,8 @@ class CalibrationActions:
         return out
 
     def _drift_check(self) -> None:
-        """Timer: a re-anchor (apply) every drift_check_period s while no sequence runs."""
+        """Timer: a re-anchor (apply) drift_check_period s after the last one ended, while no
+        sequence runs."""
         period = float(self.p["drift_check_period"])
         now = self.get_clock().now().nanoseconds * 1e-9
         cal, _ = self.state.snapshot()
@@ -366,6 +367,10 @@ class CalibrationActions:
         except Exception as exc:  # noqa: BLE001 - a failed check is logged, the node goes on
             self.driver.stop_stages()
             self.get_logger().warning(f"drift check failed: {bounded(str(exc), MESSAGE_LIMIT)}")
+        finally:
+            # the period is the idle time between checks: a period shorter than a check
+            # would otherwise run them back to back and refuse every sequence's goal
+            self._last_drift_check = self.get_clock().now().nanoseconds * 1e-9
 
     def _execute_identify_dataset(self, goal_handle: Any) -> Any:
         """IdentifyDataset: any size, feedback per DE generation, cancel stops the DE."""

@@ -72,7 +72,8 @@ PARAMETERS: dict[str, tuple[Any, str, float | None]] = {
     ),
     "drift_check_period": (
         0.0,
-        "[s, node clock] re-anchor (apply) this often while no sequence runs; 0 = off",
+        "[s, node clock] re-anchor (apply) this long after the last check ended, while no "
+        "sequence runs; 0 = off",
         0.0,
     ),
     "validation_drift": (
