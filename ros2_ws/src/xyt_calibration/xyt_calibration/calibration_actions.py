@@ -292,6 +292,8 @@ class CalibrationActions:
             sigma = summary.predicted_sigma_m[i] if summary.predicted_sigma_m else math.nan
             result.points.append(_iso_point(p, summary.to_m, sigma))
         result.ap_max_m, result.rp_max_m = summary.ap_max_m, summary.rp_max_m
+        if out.drift is not None:  # settings.validation_drift: one more drift observation
+            self.outputs.publish_drift(out.drift)
         result.dataset_path, result.report_path = out.dataset_path, out.report_path
         result.message = out.message
         goal_handle.succeed()
@@ -339,7 +341,8 @@ class CalibrationActions:
         return out
 
     def _drift_check(self) -> None:
-        """Timer: a re-anchor (apply) every drift_check_period s while no sequence runs."""
+        """Timer: a re-anchor (apply) drift_check_period s after the last one ended, while no
+        sequence runs."""
         period = float(self.p["drift_check_period"])
         now = self.get_clock().now().nanoseconds * 1e-9
         cal, _ = self.state.snapshot()
@@ -364,6 +367,10 @@ class CalibrationActions:
         except Exception as exc:  # noqa: BLE001 - a failed check is logged, the node goes on
             self.driver.stop_stages()
             self.get_logger().warning(f"drift check failed: {bounded(str(exc), MESSAGE_LIMIT)}")
+        finally:
+            # the period is the idle time between checks: a period shorter than a check
+            # would otherwise run them back to back and refuse every sequence's goal
+            self._last_drift_check = self.get_clock().now().nanoseconds * 1e-9
 
     def _execute_identify_dataset(self, goal_handle: Any) -> Any:
         """IdentifyDataset: any size, feedback per DE generation, cancel stops the DE."""
@@ -382,6 +389,7 @@ class CalibrationActions:
             outcome = identify_dataset(
                 request, self.roots, self.state, self.runner, timeout=self.p["identify_timeout"],
                 cancelled=lambda: goal_handle.is_cancel_requested, progress=progress,
+                error_model=self.p["error_model"],
             )  # fmt: skip
         except Cancelled as exc:
             return self._end(goal_handle, result, "cancel", str(exc))

@@ -49,6 +49,7 @@ __all__ = [
     "DRIFT_COMPONENTS",
     "DRIFT_MODEL_VERSION",
     "DriftError",
+    "DriftFit",
     "DriftModel",
     "DriftObservation",
     "ReanchorDesign",
@@ -59,6 +60,9 @@ __all__ = [
     "design_reanchor",
     "estimate_reanchor",
     "length_and_sigma",
+    "measurement_covariance_px2",
+    "sequence_observation",
+    "shift_covariance_px2",
 ]
 
 DRIFT_COMPONENTS = ("tool_x_m", "tool_y_m", "u0_px", "v0_px")
@@ -72,6 +76,9 @@ REANCHOR_NOISE = NoiseModel(
 
 #: smallest temperature change [K] since the calibration that the model regresses on
 TEMPERATURE_MIN_CHANGE_K = 0.05
+#: variance [px²] of δu0, δv0 in an observation that cannot see them (measurements at one
+#: Θ: the tool and the image offsets are inseparable there): uninformative in the fit
+UNOBSERVED_PX2 = 1.0e4
 
 
 class DriftError(ValueError):
@@ -155,9 +162,36 @@ class ReanchorResult:
 
     def tip_covariance_px2(self, theta: float, base: Mapping[str, float]) -> np.ndarray:
         """Covariance (2×2, px²) of the image point shift at Θ from the re-anchor's δ."""
-        kin, cam = _base(base)
-        j = _design_matrix(np.array([theta]), kin, cam)[0]
-        return j @ self.covariance @ j.T
+        return shift_covariance_px2(self.covariance, theta, base)
+
+
+def shift_covariance_px2(
+    covariance: ArrayLike, theta: float, base: Mapping[str, float]
+) -> np.ndarray:
+    """Covariance (2×2, px²) of the image point shift δw = R Rot(Θ − γ) d / λ + δw0 at Θ
+    from a 4×4 covariance of δ (DRIFT_COMPONENTS); `base`: the calibration's parameters."""
+    kin, cam = _base(base)
+    j = _design_matrix(np.array([theta]), kin, cam)[0]
+    return j @ np.asarray(covariance, float) @ j.T
+
+
+def measurement_covariance_px2(
+    x: float,
+    y: float,
+    theta: float,
+    base: Mapping[str, float],
+    noise: NoiseModel = REANCHOR_NOISE,
+    frames: int = 1,
+) -> np.ndarray:
+    """Covariance (2×2, px²) of one measured centroid of the tool tip at joints (x, y, Θ)
+    under `noise` (the model a re-anchor weighs its poses with): the positioning
+    repeatability through J_q (eq. 1) into the image (eq. 8) plus the centroid's σ² / frames."""
+    kin, cam = _base(base)
+    cov = _measurement_cov(
+        np.atleast_1d(float(x)), np.atleast_1d(float(y)), np.atleast_1d(float(theta)),
+        kin, cam, noise, frames,
+    )  # fmt: skip
+    return np.asarray(cov).reshape(-1, 2, 2)[0]
 
 
 def length_and_sigma(vector: ArrayLike, covariance: ArrayLike) -> tuple[float, float]:
@@ -246,6 +280,43 @@ def estimate_reanchor(
         residual_rms_px=float(np.sqrt((after**2).sum() / n)),
         n_poses=n,
     )
+
+
+def sequence_observation(
+    errors_px: ArrayLike,
+    theta: float,
+    base: Mapping[str, float],
+    applied: ArrayLike | None,
+    t_s: float,
+    temperature_k: float = math.nan,
+) -> DriftObservation:
+    """A drift observation from a sequence's measured image errors (attained − commanded
+    [px], (N, 2)) at one Θ, measured through the calibration `base` with the drift estimate
+    `applied` (4,; None: none) already applied (issue 11: drift observations from sequences).
+
+    At one Θ a tool offset and an image offset move the image point alike; the mean error
+    ē is read as the tool tip's offset: d = (R Rot(Θ − γ) / λ)⁻¹ ē (eqs. 1, 8: the robot
+    frame offset λ Rᵀ ē in the table frame), covariance from the errors' scatter over √N;
+    δu0, δv0 keep the applied values with variance UNOBSERVED_PX2 (they are not observed).
+    """
+    kin, cam = _base(base)
+    e = np.asarray(errors_px, float).reshape(-1, 2)
+    if e.shape[0] < 2 or not np.all(np.isfinite(e)):
+        raise DriftError(f"a sequence's drift observation needs >= 2 finite errors, got {len(e)}")
+    if not math.isfinite(theta):
+        raise DriftError("a sequence's drift observation needs a finite Theta")
+    a_inv = np.linalg.inv(_design_matrix(np.array([theta]), kin, cam)[0][:, :2])
+    d = a_inv @ e.mean(axis=0)
+    cov_d = a_inv @ (np.cov(e.T) / e.shape[0]) @ a_inv.T
+    prior = np.zeros(4) if applied is None else np.asarray(applied, float).reshape(4)
+    cov = np.zeros((4, 4))
+    cov[:2, :2] = 0.5 * (cov_d + cov_d.T)
+    cov[2, 2] = cov[3, 3] = UNOBSERVED_PX2
+    offset = (prior[0] + d[0], prior[1] + d[1], prior[2], prior[3])
+    return DriftObservation(
+        float(t_s), tuple(float(v) for v in offset),
+        tuple(tuple(float(v) for v in row) for row in cov), float(temperature_k), "sequence",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -372,39 +443,36 @@ class DriftModel:
         return ["temperature", "time"] if temps else ["time"]
 
     def _row(self, t_s: float, temperature_k: float, regs: list[str]) -> np.ndarray:
-        row = []
-        for r in regs:
-            if r == "time":
-                row.append((t_s - self.t_ref_s) / 3600.0)
-            else:
-                if not math.isfinite(temperature_k):
-                    raise DriftError("the drift model uses temperature: give the temperature")
-                row.append(temperature_k - self.temperature_ref_k)
-        return np.array(row)
+        return _regressor_row(self.t_ref_s, self.temperature_ref_k, t_s, temperature_k, regs)
+
+    def fit(self) -> DriftFit:
+        """The weighted least-squares fit of δ per component on the regressors (time, and
+        temperature when it changed): what `predict` evaluates, independent of t and T."""
+        regs = self._regressors()
+        p = len(regs)
+        beta, cov = np.zeros((4, p)), np.zeros((4, p, p))
+        if regs:
+            rows = np.stack([self._row(o.t_s, o.temperature_k, regs) for o in self.observations])
+            for c in range(4):
+                y = np.array([o.offset[c] for o in self.observations])
+                w = 1.0 / np.array([o.covariance[c][c] for o in self.observations])
+                info = (rows * w[:, None]).T @ rows
+                try:
+                    cov[c] = np.linalg.inv(info)
+                except np.linalg.LinAlgError:
+                    cov[c] = np.linalg.pinv(info)
+                beta[c] = cov[c] @ (rows * w[:, None]).T @ y
+        return DriftFit(
+            self.t_ref_s, self.temperature_ref_k, tuple(self.calibration_sigma), tuple(regs),
+            beta, cov, len(self.observations),
+        )  # fmt: skip
 
     def predict(self, t_s: float, temperature_k: float = math.nan) -> tuple[np.ndarray, np.ndarray]:
         """Predicted δ (4,) and its covariance (4, 4, diagonal per component) at t and T.
 
         The model passes through δ = 0 at the calibration (no intercept), so one
         re-anchor already gives a slope; the calibration's own σ weighs that point."""
-        regs = self._regressors()
-        if not regs:
-            return np.zeros(4), np.diag(np.square(self.calibration_sigma))
-        rows = np.stack([self._row(o.t_s, o.temperature_k, regs) for o in self.observations])
-        g = self._row(t_s, temperature_k, regs)
-        mean, var = np.zeros(4), np.zeros(4)
-        for c in range(4):
-            y = np.array([o.offset[c] for o in self.observations])
-            w = 1.0 / np.array([o.covariance[c][c] for o in self.observations])
-            info = (rows * w[:, None]).T @ rows
-            try:
-                cov = np.linalg.inv(info)
-            except np.linalg.LinAlgError:
-                cov = np.linalg.pinv(info)
-            beta = cov @ (rows * w[:, None]).T @ y
-            mean[c] = float(g @ beta)
-            var[c] = float(g @ cov @ g) + self.calibration_sigma[c] ** 2
-        return mean, np.diag(var)
+        return self.fit().predict(t_s, temperature_k)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -447,3 +515,44 @@ class DriftModel:
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise DriftError(f"drift_model is malformed ({type(exc).__name__})") from None
         return model
+
+
+def _regressor_row(
+    t_ref_s: float, temperature_ref_k: float, t_s: float, temperature_k: float, regs: Any
+) -> np.ndarray:
+    row = []
+    for r in regs:
+        if r == "time":
+            row.append((t_s - t_ref_s) / 3600.0)
+        else:
+            if not math.isfinite(temperature_k):
+                raise DriftError("the drift model uses temperature: give the temperature")
+            row.append(temperature_k - temperature_ref_k)
+    return np.array(row)
+
+
+@dataclass(frozen=True)
+class DriftFit:
+    """A fitted `DriftModel` (``DriftModel.fit``): per component c, δ_c = g(t, T)·β_c with
+    covariance g Σ_c gᵀ + σ_cal,c² (g: the regressor row); evaluating it is cheap."""
+
+    t_ref_s: float
+    temperature_ref_k: float
+    calibration_sigma: tuple[float, ...]
+    regressors: tuple[str, ...]
+    beta: np.ndarray  # (4, p)
+    covariance: np.ndarray  # (4, p, p)
+    observations: int
+
+    def predict(self, t_s: float, temperature_k: float = math.nan) -> tuple[np.ndarray, np.ndarray]:
+        """δ (4,) and its covariance (4, 4) at t [s] and T [K] (DriftError: T needed)."""
+        if not self.regressors:
+            return np.zeros(4), np.diag(np.square(self.calibration_sigma))
+        g = _regressor_row(
+            self.t_ref_s, self.temperature_ref_k, t_s, temperature_k, self.regressors
+        )
+        mean, var = np.zeros(4), np.zeros(4)
+        for c in range(4):
+            mean[c] = float(g @ self.beta[c])
+            var[c] = float(g @ self.covariance[c] @ g) + self.calibration_sigma[c] ** 2
+        return mean, np.diag(var)
