@@ -11,11 +11,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["BenchTiming"]
+__all__ = ["BenchTiming", "LatencyLog", "MOVE_OVERHEAD_S"]
+
+#: [s] measured per-move latency on the simulated graph (calibration_node's
+#: ``move_overhead`` default; docs/development.md, "Where a pose's time goes")
+MOVE_OVERHEAD_S = 0.0
 
 
 @dataclass(frozen=True)
@@ -25,7 +29,9 @@ class BenchTiming:
     velocity_m_s / velocity_rad_s: closed-loop axis velocities (driver.yaml, sim.yaml);
     settle_s: settling after each move (sim.yaml); frame_period_s: 1 / 7.5 Hz
     (sim_camera.yaml), the cost of one settled frame; move_overhead_s: per commanded
-    move (e.g. the action round trip; 0 = the issue's floor accounting);
+    move, the latency BenchTiming does not otherwise see (goal and result round trip,
+    waiting for the next frame after settling; calibration_node's ``move_overhead``,
+    `MOVE_OVERHEAD_S` measured; 0 = the issue's floor accounting);
     approach_margin_m: UnidirectionalRig's pre-move below a target that an axis
     would reach moving down (calibration_node's approach_margin; 0 = off).
     """
@@ -85,3 +91,29 @@ class BenchTiming:
             last = q
             fresh = False
         return total
+
+
+@dataclass
+class LatencyLog:
+    """Where a sequence's seconds go, per named span [s] (issue 13; RosRig fills it).
+
+    `add(name, seconds)` keeps a finite span; `summary()` gives name -> (mean, max, count).
+    """
+
+    spans: dict[str, list[float]] = field(default_factory=dict)
+
+    def add(self, name: str, seconds: float) -> None:
+        """Record one span [s] (non-finite ones are ignored)."""
+        if math.isfinite(seconds):
+            self.spans.setdefault(name, []).append(float(seconds))
+
+    def summary(self) -> dict[str, tuple[float, float, int]]:
+        """name -> (mean [s], max [s], count), in the order the names first came."""
+        return {n: (float(np.mean(v)), float(np.max(v)), len(v)) for n, v in self.spans.items()}
+
+    def text(self) -> str:
+        """One line: each span's mean and max in ms."""
+        return "; ".join(
+            f"{n} {m * 1e3:.0f} ms (max {x * 1e3:.0f}, n={c})"
+            for n, (m, x, c) in self.summary().items()
+        )

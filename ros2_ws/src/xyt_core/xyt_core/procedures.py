@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any, Protocol
 
 import numpy as np
@@ -47,6 +48,7 @@ __all__ = [
     "CentroidSample",
     "Joints",
     "MoveFailed",
+    "PendingSample",
     "ProcedureError",
     "Recorder",
     "Rig",
@@ -59,6 +61,7 @@ __all__ = [
     "collect_validation",
     "jacobian_from_increments",
     "locate_frame",
+    "pipelined",
     "UnidirectionalRig",
     "zeta_from_jacobian",
 ]
@@ -108,8 +111,28 @@ class CentroidSample:
     reason: str = ""
 
 
+@dataclass(frozen=True)
+class PendingSample:
+    """The settled frames of a pose, taken but not yet measured (`Rig.capture`).
+
+    stamps_ns: the frames' stamps [ns, node clock], all after the move settled; joints:
+    the readings at the pose. `Rig.resolve` later matches their centroids by stamp.
+    """
+
+    stamps_ns: tuple[int, ...]
+    joints: Joints
+
+
 class Rig(Protocol):
-    """What a procedure needs from the stages and the camera."""
+    """What a procedure needs from the stages and the camera.
+
+    A rig may also offer pipelining (issue 13, "no idle waits"): ``capture() ->
+    PendingSample`` returns once the frame(s) measuring the pose have been *taken*
+    (stamped after the move settled) and ``resolve(pending) -> (CentroidSample,
+    Joints)`` waits for their centroids, matched by stamp; ``pipeline`` (default True)
+    says whether to use them. The procedures then move on to the next pose before
+    the centroid arrives (`pipelined`). Rigs without them keep the sequential path.
+    """
 
     def move(self, x: float, y: float, theta: float) -> Joints:
         """Move to the joint targets and wait until settled (MoveFailed, Cancelled)."""
@@ -170,6 +193,15 @@ def _no_progress(**_kw: Any) -> None:
 def _check_cancel(rig: Rig) -> None:
     if rig.cancelled():
         raise Cancelled("cancelled")
+
+
+def pipelined(rig: Any) -> bool:
+    """Whether `rig` captures frames ahead of their centroids (`Rig` docstring)."""
+    return (
+        callable(getattr(rig, "capture", None))
+        and callable(getattr(rig, "resolve", None))
+        and bool(getattr(rig, "pipeline", True))
+    )
 
 
 def measure_found(rig: Rig, where: str, attempts: int = 3) -> tuple[CentroidSample, Joints]:
@@ -235,6 +267,17 @@ class UnidirectionalRig:
 
     def measure(self) -> tuple[CentroidSample, Joints]:
         return self.rig.measure()
+
+    @property
+    def pipeline(self) -> bool:
+        """Pipelining when the wrapped rig offers it."""
+        return pipelined(self.rig)
+
+    def capture(self) -> PendingSample:
+        return self.rig.capture()
+
+    def resolve(self, pending: PendingSample) -> tuple[CentroidSample, Joints]:
+        return self.rig.resolve(pending)
 
     def cancelled(self) -> bool:
         return self.rig.cancelled()
@@ -438,6 +481,7 @@ def _one_step_pose(
     config: ServoConfig,
     predictor: PosePredictor,
     jacobian: np.ndarray,
+    first: tuple[CentroidSample, Joints] | None = None,
 ) -> tuple[CentroidSample, Joints, int]:
     """One self-calibration pose by the one-step servo: (centroid, joints, frames taken).
 
@@ -447,14 +491,27 @@ def _one_step_pose(
     Newton move q + J⁻¹(w* − w) and a fresh frame, kept on the same test, up to
     `config.max_iterations` frames (ServoFailed). The predictor learns the
     residual-corrected joints.
+
+    `first`: the frame a pipelined rig already took after the move to the predicted
+    joints (`_one_step_pipelined`); found, the servo goes on from it; not found, the
+    pose is done afresh on the sequential path (that frame counted).
     """
     where = f"pose {n} (theta {math.degrees(theta):.1f} deg)"
-    x, y = predictor.predict(theta)
-    rig.move(x, y, theta)
+    if first is not None and not first[0].found:
+        centroid, joints, frames = _one_step_pose(
+            rig, n, theta, target, config, predictor, jacobian
+        )
+        return centroid, joints, frames + 1
+    if first is None:
+        x, y = predictor.predict(theta)
+        rig.move(x, y, theta)
     frames = 0
     while True:
-        _check_cancel(rig)
-        centroid, joints = measure_found(rig, f"at one-step {where}")
+        if first is not None:  # taken already: kept even once the goal is cancelled
+            (centroid, joints), first = first, None
+        else:
+            _check_cancel(rig)
+            centroid, joints = measure_found(rig, f"at one-step {where}")
         frames += 1
         error = math.hypot(centroid.u - target[0], centroid.v - target[1])
         (x_on,), (y_on,) = correct_servo_residuals(
@@ -477,6 +534,62 @@ def _one_step_pose(
         rig.move(joints.x + float(step[0]), joints.y + float(step[1]), theta)
 
 
+def _one_step_sequential(
+    rig: Rig,
+    thetas: Sequence[float],
+    target: tuple[float, float],
+    config: ServoConfig,
+    predictor: PosePredictor,
+    jacobian: np.ndarray,
+) -> Any:
+    """(n, theta, finish) per pose: `finish()` moves there and servoes (`_one_step_pose`)."""
+    for n, theta in enumerate(thetas):
+        _check_cancel(rig)
+        yield (
+            n,
+            float(theta),
+            partial(_one_step_pose, rig, n, float(theta), target, config, predictor, jacobian),
+        )
+
+
+def _one_step_pipelined(
+    rig: Rig,
+    thetas: Sequence[float],
+    target: tuple[float, float],
+    config: ServoConfig,
+    predictor: PosePredictor,
+    jacobian: np.ndarray,
+) -> Any:
+    """(n, theta, finish) per pose, in order, with pose n+1's frame taken before pose n's
+    `finish()` (resolve its centroid; off target or not found: `_one_step_pose` goes on
+    sequentially). The move to pose n+1 is predicted before pose n is learned."""
+    pending: tuple[int, float, PendingSample] | None = None
+
+    def finisher(n: int, theta: float, frame: PendingSample) -> Callable[[], Any]:
+        def finish() -> tuple[CentroidSample, Joints, int]:
+            return _one_step_pose(
+                rig, n, theta, target, config, predictor, jacobian, first=rig.resolve(frame)
+            )
+
+        return finish
+
+    try:
+        for n, theta in enumerate(thetas):
+            _check_cancel(rig)
+            x, y = predictor.predict(float(theta))
+            rig.move(x, y, float(theta))
+            frame = rig.capture()
+            if pending is not None:
+                yield pending[0], pending[1], finisher(*pending)
+            pending = (n, float(theta), frame)
+    except Cancelled:
+        if pending is not None:  # its frame is taken: measure it if its centroid is in
+            yield pending[0], pending[1], finisher(*pending)
+        raise
+    if pending is not None:
+        yield pending[0], pending[1], finisher(*pending)
+
+
 def _one_step_sequence(
     rig: Rig,
     thetas: Sequence[float],
@@ -488,15 +601,19 @@ def _one_step_sequence(
     allowed: int,
     progress: Progress,
 ) -> None:
-    """collect_self_calibration's loop with the one-step servo (fills `out`)."""
+    """collect_self_calibration's loop with the one-step servo (fills `out`).
+
+    On a `pipelined` rig the next pose's move starts once this pose's frame is taken;
+    its centroid is resolved after that move (`_one_step_pipelined`)."""
     assert out.jacobian is not None
     total = len(thetas)
-    for n, theta in enumerate(thetas):
-        _check_cancel(rig)
+    if pipelined(rig):
+        poses = _one_step_pipelined(rig, thetas, target, config, predictor, out.jacobian)
+    else:
+        poses = _one_step_sequential(rig, thetas, target, config, predictor, out.jacobian)
+    for n, theta, finish in poses:
         try:
-            centroid, joints, frames = _one_step_pose(
-                rig, n, float(theta), target, config, predictor, out.jacobian
-            )
+            centroid, joints, frames = finish()
         except ServoFailed as exc:
             out.failed.append((n, float(theta), exc.reason))
             if len(out.failed) > allowed:
@@ -538,6 +655,48 @@ class ClassicalCollection:
         return len(self.x)
 
 
+def _measured(rig: Rig, poses: Sequence[JointPose], label: str) -> Any:
+    """(k, pose, (centroid, joints)) for each pose in order: move there and measure.
+
+    On a `pipelined` rig the move to pose k+1 starts once pose k's frame is taken and
+    pose k is resolved after it (at most one pose late); a resolved frame without the
+    sphere is measured again on the sequential path (`measure_found`). `label` names
+    a pose (``{k}``: index, ``{p}``: its square).
+    """
+    if not pipelined(rig):
+        for k, pose in enumerate(poses):
+            _check_cancel(rig)
+            rig.move(pose.x, pose.y, pose.theta)
+            where = "at " + label.format(k=k, p=pose.pose)
+            yield k, pose, measure_found(rig, where)
+        return
+
+    def resolved(k: int, pose: JointPose, frame: PendingSample) -> tuple[CentroidSample, Joints]:
+        got = rig.resolve(frame)
+        if got[0].found:
+            return got
+        rig.move(pose.x, pose.y, pose.theta)  # revisit: today's path
+        return measure_found(rig, "at " + label.format(k=k, p=pose.pose))
+
+    pending: tuple[int, JointPose, PendingSample] | None = None
+    try:
+        for k, pose in enumerate(poses):
+            _check_cancel(rig)
+            rig.move(pose.x, pose.y, pose.theta)
+            frame = rig.capture()
+            if pending is not None:
+                yield pending[0], pending[1], resolved(*pending)
+            pending = (k, pose, frame)
+    except Cancelled:
+        if pending is not None:  # its frame is taken: keep it if its centroid is in
+            got = rig.resolve(pending[2])
+            if got[0].found:
+                yield pending[0], pending[1], got
+        raise
+    if pending is not None:
+        yield pending[0], pending[1], resolved(*pending)
+
+
 def collect_classical(
     rig: Rig,
     poses: Sequence[JointPose],
@@ -553,10 +712,7 @@ def collect_classical(
             except UnreachableError as exc:
                 raise Unreachable(f"classical trajectory pose {k} is unreachable: {exc}") from exc
     out = ClassicalCollection()
-    for k, pose in enumerate(poses):
-        _check_cancel(rig)
-        rig.move(pose.x, pose.y, pose.theta)
-        centroid, joints = measure_found(rig, f"at classical pose {k} (square {pose.pose})")
+    for k, pose, (centroid, joints) in _measured(rig, poses, "classical pose {k} (square {p})"):
         recorder.record(pose.pose, pose.cycle, joints, centroid)
         out.x.append(joints.x)
         out.y.append(joints.y)

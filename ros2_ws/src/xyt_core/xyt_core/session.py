@@ -34,6 +34,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from xyt_core.bench_time import MOVE_OVERHEAD_S, BenchTiming
 from xyt_core.calibration_store import Calibration, CalibrationStore
 from xyt_core.dataset import DatasetError, DatasetWriter
 from xyt_core.drift import DriftError, DriftModel, apply_offset
@@ -442,6 +443,7 @@ class SessionSettings:
     servo_probe_step: float = 20e-6
     max_failed_fraction: float = 0.1
     approach_margin: float = 5e-6
+    move_overhead: float = MOVE_OVERHEAD_S  # [s] per-move latency of the bench-time model
     workspace_x: float = 300e-6
     workspace_y: float = 210e-6
     scale_width: float = 300e-6
@@ -459,6 +461,12 @@ class SessionSettings:
         """The settings among `values` (a node's parameters; others are ignored)."""
         names = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in values.items() if k in names})
+
+    def timing(self) -> BenchTiming:
+        """The designs' bench-time model: this bench's approach margin and move latency."""
+        return BenchTiming(
+            approach_margin_m=self.approach_margin, move_overhead_s=self.move_overhead
+        )
 
 
 @dataclass

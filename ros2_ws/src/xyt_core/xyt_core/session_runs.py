@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from xyt_core.bench_time import BenchTiming
 from xyt_core.calibration_store import Calibration
 from xyt_core.dataset import Dataset
 from xyt_core.design import Design, DesignError, design_classical, design_self_calibration
@@ -298,7 +297,7 @@ def _designed(session: CalibrationSession, method: str, req: Any, count: int, de
         design = design_fn(
             kinematics_of(cal), camera_of(cal), target_sigma=target, n_points=n_points,
             limits=session.limits(), frames_options=(1,), max_bench_s=req.max_bench_s or None,
-            timing=BenchTiming(approach_margin_m=session.settings.approach_margin), **kw,
+            timing=session.settings.timing(), **kw,
         )  # fmt: skip
     except DesignError as exc:
         if not exc.best_sigma:

@@ -1,0 +1,266 @@
+"""Pipelined collection (issue 13, "no idle waits") against a fake rig on a simulated clock.
+
+`ClockedRig` keeps a clock: a move takes its travel, settling and the driver's round
+trip; the camera takes a frame every `FRAME` s, showing where the stage is at that
+instant (moving or not), and its centroid arrives `VISION` s later. Its `capture`
+returns once a frame stamped after the settle is taken, `resolve` waits for that
+frame's centroid. Noise is keyed by the move's target and how often it was visited, so
+the sequential and the pipelined path see the same data whatever the timing.
+"""
+
+import math
+import zlib
+
+import numpy as np
+import pytest
+from xyt_core.identification import identify_classical
+from xyt_core.kinematics import (
+    CameraParameters,
+    KinematicParameters,
+    robot_to_image,
+    tool_tip_position,
+)
+from xyt_core.procedures import (
+    CentroidSample,
+    Joints,
+    PendingSample,
+    Recorder,
+    SphereLost,
+    UnidirectionalRig,
+    collect_classical,
+    collect_self_calibration,
+    pipelined,
+)
+from xyt_core.sequences import classical_poses, self_calibration_poses
+from xyt_core.servo import PosePredictor, ServoConfig
+
+TRUE = KinematicParameters(gamma=-0.0096, length=86.9e-6, tau=4.310)
+CAMERA = CameraParameters(scale=0.9379e-6, zeta=-0.025, u0=841.093, v0=157.548)
+CENTRE = (511.5, 383.5)
+FRAME = 1 / 7.5  # [s] camera period
+VISION = 0.06  # [s] frame stamp -> centroid arrival
+INFO = 0.002  # [s] frame stamp -> "frame taken" (CameraInfo) arrival
+ROUND_TRIP = 0.02  # [s] goal -> motion start, settle -> result
+SETTLE = 0.05  # [s]
+SPEED = 1e-3  # [m/s]
+NS = 1_000_000_000
+
+
+class ClockedRig:
+    """Stages, camera and vision node on one simulated clock (`t`, s); see the module."""
+
+    def __init__(self, capture=True, position_sigma=0.05e-6, centroid_sigma=0.05):
+        self.t = 0.0
+        self.q = np.zeros(3)  # true platform where the last move ended
+        self.path = [(-math.inf, 0.0, self.q.copy(), self.q.copy())]  # t0, t1, from, to
+        self.settled = 0.0
+        self.position_sigma = position_sigma
+        self.centroid_sigma = centroid_sigma
+        self.visits: dict[tuple, int] = {}
+        self.noise_key: tuple = ()
+        self.events: list[tuple[str, float, object]] = []  # (what, time, detail)
+        self.bad_frames: set[int] = set()  # frame numbers whose centroid is not found
+        self.frame_keys: dict[int, tuple] = {}  # frame -> noise key of the pose it shows
+        self.last_frame = -1
+        if not capture:
+            self.capture = None  # a rig without pipelining: today's path
+            self.resolve = None
+
+    def cancelled(self):
+        return False
+
+    def _rng(self, *extra):
+        return np.random.default_rng(zlib.crc32(repr((self.noise_key, extra)).encode()))
+
+    def move(self, x, y, theta):
+        key = (round(x * 1e12), round(y * 1e12), round(theta * 1e9))
+        visit = self.visits.get(key, 0)
+        self.visits[key] = visit + 1
+        self.noise_key = (key, visit)
+        target = np.array([x, y, theta]) + np.r_[self._rng("q").normal(0, self.position_sigma, 2), 0]
+        start = self.t + ROUND_TRIP
+        travel = max(np.max(np.abs(target[:2] - self.q[:2])) / SPEED, abs(target[2] - self.q[2]))
+        self.path.append((start, start + travel, self.q.copy(), target.copy()))
+        self.events.append(("move", self.t, (x, y, theta)))
+        self.q = target
+        self.settled = start + travel + SETTLE
+        self.t = self.settled + ROUND_TRIP
+        return Joints(x, y, theta)
+
+    def platform_at(self, t):
+        """True platform (x, y, theta) at time t and whether it is moving then."""
+        for t0, t1, a, b in reversed(self.path):
+            if t >= t0:
+                if t >= t1:
+                    return b, t < t1 + SETTLE
+                return a + (b - a) * (t - t0) / (t1 - t0), True
+        raise AssertionError(t)
+
+    def _next_frame(self, after):
+        """The first frame stamped after `after` and after the last one used."""
+        frame = max(math.floor(after / FRAME) + 1, self.last_frame + 1)
+        self.last_frame = frame
+        self.frame_keys[frame] = self.noise_key
+        return frame
+
+    def _centroid(self, frame):
+        stamp = frame * FRAME
+        q, _moving = self.platform_at(stamp)
+        w = robot_to_image(tool_tip_position(*q, TRUE), CAMERA)
+        rng = np.random.default_rng(zlib.crc32(repr((self.frame_keys[frame], "w")).encode()))
+        w = w + rng.normal(0, self.centroid_sigma, 2)
+        found = frame not in self.bad_frames and 0 < w[0] < 1023 and 0 < w[1] < 767
+        return CentroidSample(found, float(w[0]), float(w[1]), stamp, "" if found else "dropped")
+
+    def measure(self):
+        frame = self._next_frame(self.settled)
+        self.t = max(self.t, frame * FRAME + VISION)
+        self.events.append(("centroid", self.t, frame))
+        return self._centroid(frame), Joints(*self.commanded())
+
+    def commanded(self):
+        (_, _, (x, y, theta)) = next(e for e in reversed(self.events) if e[0] == "move")
+        return x, y, theta
+
+    def capture(self):
+        frame = self._next_frame(self.settled)
+        self.t = max(self.t, frame * FRAME + INFO)
+        self.events.append(("frame", self.t, frame))
+        return PendingSample((round(frame * FRAME * NS),), Joints(*self.commanded()))
+
+    def resolve(self, pending):
+        (stamp_ns,) = pending.stamps_ns
+        frame = round(stamp_ns / NS / FRAME)
+        self.t = max(self.t, frame * FRAME + VISION)
+        self.events.append(("centroid", self.t, frame))
+        return self._centroid(frame), pending.joints
+
+
+def rows_of(rig_wrapped, poses):
+    rows = []
+    got = collect_classical(rig_wrapped, poses, Recorder("classical", rows.append))
+    return got, rows
+
+
+def test_pipelined_classical_is_the_sequential_run_sooner():
+    poses = classical_poses(measurements=60)
+    seq, pipe = ClockedRig(capture=False), ClockedRig()
+    assert not pipelined(seq) and pipelined(pipe) and pipelined(UnidirectionalRig(pipe))
+    got_seq, rows_seq = rows_of(UnidirectionalRig(seq), poses)
+    got_pipe, rows_pipe = rows_of(UnidirectionalRig(pipe), poses)
+    # the same measurements, recorded in the same order
+    assert [r["pose"] for r in rows_pipe] == [r["pose"] for r in rows_seq]
+    for name in ("x", "y", "theta", "u", "v"):
+        np.testing.assert_array_equal(getattr(got_pipe, name), getattr(got_seq, name), name)
+    # every frame used was taken with the stages settled where the row says
+    for row in rows_pipe:
+        q, moving = pipe.platform_at(row["stamp"])
+        assert not moving, row
+        assert q[:2] == pytest.approx([row["x"], row["y"]], abs=0.5e-6)
+    # the move to the next pose goes out before this pose's centroid has arrived
+    moves = [e for e in pipe.events if e[0] == "move"]
+    centroids = {e[2]: e[1] for e in pipe.events if e[0] == "centroid"}
+    frames = [e[2] for e in pipe.events if e[0] == "frame"]
+    assert len(frames) == len(poses) == len(centroids)
+    overlapped = sum(1 for f in frames if any(f * FRAME < m[1] < centroids[f] for m in moves))
+    assert overlapped == len(poses) - 1
+    # the centroid's latency left the critical path (simulated clock)
+    assert pipe.t < seq.t - 0.5 * VISION * (len(poses) - 1)
+
+
+def test_classical_identification_through_the_pipeline_recovers_the_truth():
+    rig = ClockedRig()
+    got, rows = rows_of(UnidirectionalRig(rig), classical_poses(measurements=300))
+    assert len(rows) == 300
+    result = identify_classical(
+        *(np.array(a) for a in (got.x, got.y, got.theta, got.u, got.v)), scale=CAMERA.scale
+    )
+    truth = {"gamma": TRUE.gamma, "length": TRUE.length, "tau": TRUE.tau,
+             "zeta": CAMERA.zeta, "u0": CAMERA.u0, "v0": CAMERA.v0}  # fmt: skip
+    for name, true in truth.items():
+        sigma = result.std_dev[result.names.index(name)]
+        assert abs(result.value(name) - true) < 3 * sigma, name
+
+
+def test_a_bad_pipelined_frame_is_measured_again_on_the_sequential_path():
+    poses = classical_poses(measurements=12)
+    # the frames a run takes, from a dry run of the same schedule; pose 5's is lost
+    dry = ClockedRig()
+    rows_of(UnidirectionalRig(dry), poses)
+    captured = [e[2] for e in dry.events if e[0] == "frame"]
+    bad_pose = 5
+    rig = ClockedRig()
+    rig.bad_frames = {captured[bad_pose]}
+    got, rows = rows_of(UnidirectionalRig(rig), poses)
+    assert [r["pose"] for r in rows] == [p.pose for p in poses]  # in order, none lost
+    assert all(r["has_centroid"] for r in rows)
+    assert captured[bad_pose] not in [round(r["stamp"] / FRAME) for r in rows]
+    # the bad pose was visited again after the next pose's frame was taken
+    targets = [e[2] for e in rig.events if e[0] == "move"]
+    bad = (poses[bad_pose].x, poses[bad_pose].y, poses[bad_pose].theta)
+    nxt = (poses[bad_pose + 1].x, poses[bad_pose + 1].y, poses[bad_pose + 1].theta)
+    first, again = (i for i, t in enumerate(targets) if t == bad)
+    assert first < targets.index(nxt) < again
+    assert got.u[bad_pose] == pytest.approx(dry_u(poses, bad_pose), abs=1.0)
+
+
+def dry_u(poses, k):
+    """Where pose k's sphere is in the image (px, noise-free), for a sanity check."""
+    q = (poses[k].x, poses[k].y, poses[k].theta)
+    return float(robot_to_image(tool_tip_position(*q, TRUE), CAMERA)[0])
+
+
+def test_a_sphere_lost_at_a_pipelined_pose_is_reported_for_that_pose():
+    poses = classical_poses(measurements=10)
+    rig = ClockedRig()
+    rig.bad_frames = set(range(10_000))  # the camera never finds it again
+    rows = []
+    with pytest.raises(SphereLost, match="at classical pose 0 "):
+        collect_classical(rig, poses, Recorder("classical", rows.append))
+    assert rows == []
+
+
+def _one_step(rig, prior, camera, poses=24, accept_px=1.0):
+    rows = []
+    predictor = PosePredictor(prior, camera, *CENTRE)
+    got = collect_self_calibration(
+        UnidirectionalRig(rig), self_calibration_poses(poses), CENTRE, (0.0, 0.0),
+        Recorder("self", rows.append), predictor=predictor,
+        servo=ServoConfig(accept_px=accept_px),
+    )  # fmt: skip
+    return got, rows
+
+
+def test_pipelined_one_step_self_calibration_matches_the_sequential_one():
+    # noise-free: the predictor (exact prior) learns nothing, so its one pose's lag
+    # (pose n+1 is predicted before pose n is learned) changes nothing
+    seq = ClockedRig(capture=False, position_sigma=0.0, centroid_sigma=0.0)
+    pipe = ClockedRig(position_sigma=0.0, centroid_sigma=0.0)
+    got_seq, rows_seq = _one_step(seq, TRUE, CAMERA)
+    got_pipe, rows_pipe = _one_step(pipe, TRUE, CAMERA)
+    assert len(got_pipe) == len(got_seq) == 24 and not got_pipe.failed
+    assert got_pipe.frames == got_seq.frames == [1] * 24
+    assert [r["pose"] for r in rows_pipe] == list(range(24))
+    for name in ("x", "y", "theta", "u", "v"):
+        np.testing.assert_allclose(getattr(got_pipe, name), getattr(got_seq, name), atol=1e-12)
+    assert pipe.t < seq.t - 0.5 * VISION * 23
+
+
+def test_pipelined_one_step_servo_revisits_off_target_and_lost_frames():
+    rig = ClockedRig()
+    nominal = KinematicParameters(gamma=0.0, length=80e-6, tau=4.41)
+    camera = CameraParameters(CAMERA.scale, CAMERA.zeta, CAMERA.u0 + 5.0, CAMERA.v0 - 3.0)
+    dry = ClockedRig()
+    _one_step(dry, nominal, camera)
+    captured = [e[2] for e in dry.events if e[0] == "frame"]
+    rig.bad_frames = {captured[10]}  # pose 10's first frame is lost (dropped)
+    got, rows = _one_step(rig, nominal, camera)
+    assert len(got) == 24 and not got.failed
+    assert [r["pose"] for r in rows] == list(range(24))
+    assert max(got.frames[:3]) >= 2  # the nominal prior's first poses need a Newton move
+    assert got.frames[10] == 2  # the lost frame and a fresh one
+    assert got.frames_per_pose <= 1.4
+    assert max(got.servo_error) <= 1.0
+    for row in rows:  # every kept frame was taken settled at the recorded joints
+        q, moving = rig.platform_at(row["stamp"])
+        assert not moving and q[:2] == pytest.approx([row["x"], row["y"]], abs=0.5e-6)
