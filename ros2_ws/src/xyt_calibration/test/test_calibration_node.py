@@ -319,6 +319,44 @@ def test_classical_calibration_matches_the_truth(sim):
     sim.results["classical"] = result
 
 
+def test_classical_frames_were_pipelined_and_matched_by_stamp(sim):
+    """Issue 13: the classical run above moved on once a pose's frame was taken (its
+    /camera/camera_info); each recorded centroid is that frame's (same stamp, same u, v in
+    the session bag), and the true tool tip at the frame's stamp is where the recorded
+    joints put it: no frame taken before the stages settled was used."""
+    live = sim.results.get("classical")
+    if live is None:
+        pytest.skip("needs the classical calibration")
+    from xyt_bags.bag import BagReader
+
+    text = (sim.graph.log_dir / "calibration_node.log").read_text(errors="replace")
+    log = [line for line in text.splitlines() if "classical: " in line and "bench s" in line]
+    assert log and "(pipelined)" in log[-1], log
+    bag = Path(live.message.rsplit("(session bag: ", 1)[1].rstrip(")"))
+    centroids, tips = {}, []
+    with BagReader(bag) as reader:
+        for m in reader.messages(["/xyt/centroid", "/xyt/sim/ground_truth/tool_tip"]):
+            t = m.message.header.stamp.sec + m.message.header.stamp.nanosec * 1e-9
+            if m.topic == "/xyt/centroid":
+                centroids[round(t * 1e6)] = m.message
+            else:
+                tips.append((t, m.message.point.x, m.message.point.y))
+    tips.sort()
+    data = read_dataset(live.dataset_path)
+    params = KinematicParameters(sim.truth["gamma"], sim.truth["length"], sim.truth["tau"])
+    stamps = np.array([t for t, _, _ in tips])
+    for i in range(len(data)):
+        stamp = float(data.stamp[i])
+        msg = centroids.get(round(stamp * 1e6))
+        assert msg is not None, f"row {i}: no centroid stamped {stamp}"
+        assert (msg.u, msg.v) == pytest.approx((data.u[i], data.v[i]), abs=1e-9), i
+        k = int(np.searchsorted(stamps, stamp + 1e-9)) - 1  # the camera's exposure sample
+        assert k >= 0 and stamp - stamps[k] < 0.02, (i, stamp)
+        expected = tool_tip_position(data.x[i], data.y[i], data.theta[i], params)
+        seen = np.array(tips[k][1:])
+        assert np.hypot(*(seen - np.asarray(expected))) < 1.0e-6, (i, seen, expected)
+
+
 @pytest.mark.parametrize("model", ["self", "classical"])
 def test_iso9283_validation(sim, model):
     if model not in sim.results:

@@ -167,9 +167,10 @@ class CalibrationActions:
         progress: Callable[[ProgressEvent], None],
     ) -> Any:
         """`procedure(request)` on a new session; a failure's partial result goes in `result`."""
+        rig = RosRig(self, self.driver, self.inputs, self.p, goal_handle)
         session = CalibrationSession(
             sequence,
-            RosRig(self, self.driver, self.inputs, self.p, goal_handle),
+            rig,
             self.state,
             self.runner,
             sessions_dir=self.roots.roots["sessions"],
@@ -189,6 +190,13 @@ class CalibrationActions:
                 if field is not None:
                     setattr(result, field, kept.collected)
             raise
+        finally:
+            if rig.moves:
+                mode = "pipelined" if rig.pipeline else "sequential"
+                self.get_logger().info(
+                    f"{sequence}: {rig.moves} moves, {rig.frames_used} frames, "
+                    f"{rig.bench_span_s():.2f} bench s ({mode}); {rig.latency.text()}"
+                )
 
     # -- the actions: goal -> request, progress -> feedback, outcome -> result ------------------
 

@@ -6,7 +6,11 @@ and service answer). `Driver` holds the clients of the driver (``/xyt/move_joint
 ``/xyt/stop``, ``/xyt/controller_info``). `RosRig` is `xyt_core.procedures.Rig` on
 the graph: moves through MoveJoints goals, centroids only from frames stamped after
 the move that preceded them had settled (the driver's ``MoveJoints.Result.settled_at``:
-frames taken while its result travelled back count, no extra wait).
+frames taken while its result travelled back count, no extra wait). With ``pipeline``
+(and a camera that publishes ``/camera/camera_info`` with each image's header) the rig
+also captures: `RosRig.capture` returns once a frame stamped after settling has been
+*taken* (its CameraInfo arrived), `RosRig.resolve` matches that frame's centroid by
+stamp later, while the stages already move to the next pose (issue 13).
 """
 
 from __future__ import annotations
@@ -23,11 +27,12 @@ import numpy as np
 import rclpy
 from action_msgs.msg import GoalStatus
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import CameraInfo, JointState
 from std_srvs.srv import Trigger
 from xyt_common import requests
 from xyt_common.guard import guard_subscription
 from xyt_common.rclpy_fixes import SafeActionClient
+from xyt_core.bench_time import LatencyLog
 from xyt_core.kinematics import JointLimits
 from xyt_core.names import JOINT_NAMES
 from xyt_core.procedures import (
@@ -35,6 +40,7 @@ from xyt_core.procedures import (
     CentroidSample,
     Joints,
     MoveFailed,
+    PendingSample,
     ProcedureError,
     VisionTimeout,
 )
@@ -53,14 +59,28 @@ def stamp_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+#: the camera's per-frame info (header = the image's): "this frame was taken"
+CAMERA_INFO_TOPIC = "/camera/camera_info"
+
+
 class Inputs:
-    """The latest centroids and joint readings, subscribed on `side` (the side node)."""
+    """The latest centroids, frame stamps and joint readings, subscribed on `side`."""
 
     def __init__(self, owner: Node, side: Node) -> None:
         self._cond = threading.Condition()
         self._centroids: deque[Centroid] = deque(maxlen=64)
+        self._centroid_wall: deque[tuple[int, int]] = deque(maxlen=64)  # stamp, node ns
+        self._frames: deque[tuple[int, int]] = deque(maxlen=64)  # stamp, node ns at arrival
         self.centroid_count = 0
+        self.frame_count = 0
         self._last_centroid_wall = math.nan
+        self._clock = owner.get_clock()
+        side.create_subscription(
+            CameraInfo,
+            CAMERA_INFO_TOPIC,
+            guard_subscription(owner, "camera_info", self._on_frame),
+            20,
+        )
         self._joint_lock = threading.Lock()
         self._joints: Joints | None = None
         side.create_subscription(
@@ -73,9 +93,18 @@ class Inputs:
             10,
         )
 
+    def _on_frame(self, msg: CameraInfo) -> None:
+        now = self._clock.now().nanoseconds
+        with self._cond:
+            self._frames.append((stamp_ns(msg.header.stamp), now))
+            self.frame_count += 1
+            self._cond.notify_all()
+
     def _on_centroid(self, msg: Centroid) -> None:
+        now = self._clock.now().nanoseconds
         with self._cond:
             self._centroids.append(msg)
+            self._centroid_wall.append((stamp_ns(msg.header.stamp), now))
             self.centroid_count += 1
             self._last_centroid_wall = time.monotonic()
             self._cond.notify_all()
@@ -106,16 +135,55 @@ class Inputs:
             raise MoveFailed("no joint states from the driver on /xyt/joint_states")
         return joints
 
-    def wait_centroid(
+    def arrival_ns(self, frame_ns: int) -> tuple[int | None, int | None]:
+        """(CameraInfo, centroid) arrival [ns, node clock] of the frame stamped `frame_ns`."""
+        with self._cond:
+            info = next((t for s, t in self._frames if s == frame_ns), None)
+            cent = next((t for s, t in self._centroid_wall if s == frame_ns), None)
+        return info, cent
+
+    def wait_frame(
         self, after_ns: int, timeout: float, cancelled: Callable[[], bool] = lambda: False
-    ) -> Centroid:
-        """The first centroid of a frame stamped after `after_ns` (node clock)."""
+    ) -> int:
+        """The stamp [ns] of the first frame taken after `after_ns` (its CameraInfo)."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                for stamp, _ in self._frames:
+                    if stamp > after_ns:
+                        return stamp
+                if cancelled():
+                    raise Cancelled("cancelled while waiting for a camera frame")
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                self._cond.wait(min(remaining, 0.05))
+        raise VisionTimeout(
+            f"no camera frame ({CAMERA_INFO_TOPIC}) taken after the stages settled within "
+            f"{timeout:g} s: is the camera publishing?"
+        )
+
+    def wait_centroid(
+        self,
+        after_ns: int,
+        timeout: float,
+        cancelled: Callable[[], bool] = lambda: False,
+        exact: bool = False,
+    ) -> Centroid | None:
+        """The first centroid of a frame stamped after `after_ns` (node clock).
+
+        exact: the centroid of the frame stamped `after_ns` itself; None once a later
+        frame's centroid came instead (the vision node dropped that frame).
+        """
         deadline = time.monotonic() + timeout
         with self._cond:
             while True:
                 for msg in self._centroids:
-                    if stamp_ns(msg.header.stamp) > after_ns:
+                    stamp = stamp_ns(msg.header.stamp)
+                    if exact and stamp == after_ns:
                         return msg
+                    if stamp > after_ns:
+                        return None if exact else msg
                 if cancelled():
                     raise Cancelled("cancelled while waiting for a camera frame")
                 remaining = deadline - time.monotonic()
@@ -190,11 +258,16 @@ class RosRig:
     """`procedures.Rig` on the graph: MoveJoints goals and settled-frame centroids.
 
     `p` is the node's parameter dict (read when used: move_timeout, vision_timeout,
-    service_timeout, settle_margin, frames_per_sample). A frame counts when stamped
-    after the last move's ``settled_at`` (+ settle_margin); a driver that leaves it 0,
-    or a stamp before the goal was sent (another clock), falls back to when the
+    service_timeout, settle_margin, frames_per_sample, pipeline). A frame counts when
+    stamped after the last move's ``settled_at`` (+ settle_margin); a driver that leaves
+    it 0, or a stamp before the goal was sent (another clock), falls back to when the
     result arrived. `bench_span_s()`: node-clock seconds from the first move's goal
-    to the last frame used (issue 13's bench time).
+    to the last frame used (issue 13's bench time). `latency`: where each pose's time
+    went (node clock; `LatencyLog`).
+
+    Pipelining (`pipeline`, `capture`, `resolve`: `procedures.Rig`) is on when the
+    parameter says so and the camera has published a CameraInfo (else the sequential
+    `measure`): a camera without ``/camera/camera_info`` keeps today's path.
     """
 
     def __init__(
@@ -211,6 +284,16 @@ class RosRig:
         self.moves = 0
         self.first_move_ns: int | None = None
         self.last_frame_ns: int | None = None
+        self.latency = LatencyLog()
+        self._returned_ns: int | None = None  # when the last move / frame wait returned
+
+    def _now_ns(self) -> int:
+        return self.node.get_clock().now().nanoseconds
+
+    @property
+    def pipeline(self) -> bool:
+        """Capture ahead of the centroid: the `pipeline` parameter and a camera_info seen."""
+        return bool(self.p.get("pipeline", False)) and self.inputs.frame_count > 0
 
     def bench_span_s(self) -> float:
         """[s, node clock] first move sent to last frame used (NaN before both)."""
@@ -262,9 +345,11 @@ class RosRig:
         if not client.wait_for_server(timeout_sec=p["service_timeout"]):
             raise MoveFailed("the driver's /xyt/move_joints action is not available")
         goal = MoveJoints.Goal(x=float(x), y=float(y), theta=float(theta), timeout=0.0)
-        sent_ns = self.node.get_clock().now().nanoseconds
+        sent_ns = self._now_ns()
         if self.first_move_ns is None:
             self.first_move_ns = sent_ns
+        if self._returned_ns is not None:
+            self.latency.add("idle before goal", (sent_ns - self._returned_ns) * 1e-9)
         handle = self._wait(client.send_goal_async(goal), p["service_timeout"], "the driver")
         if handle is None:
             raise MoveFailed(f"the driver did not answer the move goal to {where}")
@@ -294,36 +379,90 @@ class RosRig:
                 f"{where}: {result.message or 'no reason given'}{code}"
             )
         self.moves += 1
+        arrived_ns = self._now_ns()
         settled_ns = stamp_ns(result.settled_at)
         if settled_ns < sent_ns:  # not filled in, or on another clock: when the result came
-            settled_ns = self.node.get_clock().now().nanoseconds
+            settled_ns = arrived_ns
+        self.latency.add("goal to settled", (settled_ns - sent_ns) * 1e-9)
+        self.latency.add("settled to result", (arrived_ns - settled_ns) * 1e-9)
         self.settled_ns = settled_ns
         self.last_joints = Joints(result.x, result.y, result.theta)
+        self._returned_ns = arrived_ns
         return self.last_joints
 
-    def measure(self) -> tuple[CentroidSample, Joints]:
-        after = self.settled_ns
-        if after is None:  # no move yet: a frame taken from now on
-            after = self.node.get_clock().now().nanoseconds
+    def _frame_latency(self, frame_ns: int, first: bool) -> None:
+        """Log a used frame's stamp and arrivals relative to the settle (node clock)."""
+        if first and self.settled_ns is not None:
+            self.latency.add("settled to frame", (frame_ns - self.settled_ns) * 1e-9)
+        info, centroid = self.inputs.arrival_ns(frame_ns)
+        if info is not None:
+            self.latency.add("frame to camera_info", (info - frame_ns) * 1e-9)
+        if centroid is not None:
+            self.latency.add("frame to centroid", (centroid - frame_ns) * 1e-9)
+
+    def _frames_after(self) -> int:
+        """[ns] a frame must be stamped after this: the last settle (+ settle_margin, now
+        before any move) and the last frame used (a second measure takes a new frame)."""
+        after = self.settled_ns if self.settled_ns is not None else self._now_ns()
         after += int(self.p["settle_margin"] * 1e9)
+        return max(after, self.last_frame_ns or 0)
+
+    def capture(self) -> PendingSample:
+        """Wait until the pose's frames are taken (their CameraInfo); no centroid yet."""
+        after = self._frames_after()
+        stamps = []
+        for _ in range(int(self.p["frames_per_sample"])):
+            after = self.inputs.wait_frame(after, self.p["vision_timeout"], self.cancelled)
+            stamps.append(after)
+            self.frames_used += 1
+            self.last_frame_ns = after
+        self._returned_ns = self._now_ns()
+        joints = self.last_joints or self.inputs.current_joints()
+        return PendingSample(tuple(stamps), joints)
+
+    def resolve(self, pending: PendingSample) -> tuple[CentroidSample, Joints]:
+        """The centroid of the captured frames, matched by stamp (averaged if several).
+
+        A frame the vision node dropped (a later frame's centroid came instead) gives a
+        not-found sample: the procedure measures that pose again.
+        """
+        samples = []
+        for k, frame_ns in enumerate(pending.stamps_ns):
+            msg = self.inputs.wait_centroid(
+                frame_ns, self.p["vision_timeout"], self.cancelled, exact=True
+            )
+            self._frame_latency(frame_ns, k == 0)
+            if msg is None:
+                reason = "the vision node dropped the frame"
+                return CentroidSample(False, math.nan, math.nan, frame_ns * 1e-9, reason), (
+                    pending.joints
+                )
+            samples.append(msg)
+        return _combined(samples), pending.joints
+
+    def measure(self) -> tuple[CentroidSample, Joints]:
+        after = self._frames_after()
         samples = []
         for _ in range(int(self.p["frames_per_sample"])):
             msg = self.inputs.wait_centroid(after, self.p["vision_timeout"], self.cancelled)
             after = stamp_ns(msg.header.stamp)
+            self._frame_latency(after, not samples)
             samples.append(msg)
             self.frames_used += 1
             self.last_frame_ns = after
             if not msg.found:
                 break
-        found = [m for m in samples if m.found]
-        last = samples[-1]
-        if len(found) == len(samples):
-            u = float(np.mean([m.u for m in found]))
-            v = float(np.mean([m.v for m in found]))
-            sample = CentroidSample(True, u, v, stamp_s(last.header.stamp))
-        else:
-            sample = CentroidSample(
-                False, math.nan, math.nan, stamp_s(last.header.stamp), last.reason
-            )
+        self._returned_ns = self._now_ns()
         joints = self.last_joints or self.inputs.current_joints()
-        return sample, joints
+        return _combined(samples), joints
+
+
+def _combined(samples: list[Centroid]) -> CentroidSample:
+    """One sample of a pose's centroids: their mean when all found, else not found."""
+    last = samples[-1]
+    if all(m.found for m in samples):
+        u = float(np.mean([m.u for m in samples]))
+        v = float(np.mean([m.v for m in samples]))
+        return CentroidSample(True, u, v, stamp_s(last.header.stamp))
+    bad = next(m for m in samples if not m.found)
+    return CentroidSample(False, math.nan, math.nan, stamp_s(last.header.stamp), bad.reason)

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
+from xyt_core.bench_time import MOVE_OVERHEAD_S
 from xyt_core.calibration_store import DEFAULT_DIRECTORY
 from xyt_core.errors import bounded
 
@@ -29,6 +30,17 @@ PARAMETERS: dict[str, tuple[Any, str, float | None]] = {
         0.0,
     ),
     "frames_per_sample": (1, "centroids averaged per measurement (distinct frames)", 1),
+    "pipeline": (
+        True,
+        "move on once a pose's frame is taken (its /camera/camera_info), its centroid matched "
+        "by stamp later; off, or a camera without camera_info: wait for each centroid",
+        None,
+    ),
+    "move_overhead": (
+        MOVE_OVERHEAD_S,
+        "[s] per-move latency the designs' bench-time model adds (measured default)",
+        0.0,
+    ),
     "found_attempts": (3, "frames tried before the sphere counts as out of view", 1),
     "servo_tolerance": (0.3, "[px] default visual servo tolerance", 1e-3),
     "servo_reseat": (

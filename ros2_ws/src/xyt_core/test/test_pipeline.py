@@ -77,7 +77,8 @@ class ClockedRig:
         visit = self.visits.get(key, 0)
         self.visits[key] = visit + 1
         self.noise_key = (key, visit)
-        target = np.array([x, y, theta]) + np.r_[self._rng("q").normal(0, self.position_sigma, 2), 0]
+        error = self._rng("q").normal(0, self.position_sigma, 2)
+        target = np.array([x, y, theta]) + np.r_[error, 0.0]
         start = self.t + ROUND_TRIP
         travel = max(np.max(np.abs(target[:2] - self.q[:2])) / SPEED, abs(target[2] - self.q[2]))
         self.path.append((start, start + travel, self.q.copy(), target.copy()))

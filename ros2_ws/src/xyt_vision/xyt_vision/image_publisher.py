@@ -5,7 +5,8 @@
 frame until a subscriber has matched, and each next one until the reliable subscribers
 have acknowledged the last, for at most ``ACK_WAIT`` s, so that they get every frame).
 Frames are published at ``rate`` per second of the node's clock (simulated time under
-``use_sim_time``), stamped with that clock, as mono8, mono16 or bgr8 as read. Without
+``use_sim_time``), stamped with that clock, as mono8, mono16 or bgr8 as read, each
+followed by a ``/camera/camera_info`` with its header (``frame_info``). Without
 ``loop`` the node exits (code 0) after the last frame; an unusable source ends it with
 code 2 and the reason.
 """
@@ -23,9 +24,10 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CameraInfo, Image
 from xyt_common.guard import guard_subscription
 
+from xyt_vision.frame_info import CAMERA_INFO_QOS, CAMERA_INFO_TOPIC, frame_info
 from xyt_vision.image_convert import array_to_image_fields
 from xyt_vision.image_sources import ImageSourceError, open_source
 
@@ -76,6 +78,7 @@ class ImagePublisher(Node):
         self.finished = False
         self.error: str | None = None
         self.pub = self.create_publisher(Image, IMAGE_TOPIC, IMAGE_QOS)
+        self.info_pub = self.create_publisher(CameraInfo, CAMERA_INFO_TOPIC, CAMERA_INFO_QOS)
         self.create_timer(1.0 / self.rate, guard_subscription(self, "frame timer", self._on_timer))
         self.get_logger().info(f"publishing {path} on {IMAGE_TOPIC} at {self.rate:g} Hz")
 
@@ -102,6 +105,7 @@ class ImagePublisher(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = self.frame_id
         self.pub.publish(msg)
+        self.info_pub.publish(frame_info(msg))
         self.published += 1
 
     def _last_acked(self) -> bool:

@@ -7,7 +7,9 @@ parameters ``scale``, ``zeta``, ``u0``, ``v0``, read-only ROS parameters so test
 read the truth, plus the error budget's lens distortion, scale gradient and thermal
 camera drift; never the code under test) and publishes the rendered microscope
 image (``xyt_vision.render``) on ``/camera/image_raw`` at ``frame_rate`` frames per
-second of the node's clock (simulated seconds under ``use_sim_time``). Each frame
+second of the node's clock (simulated seconds under ``use_sim_time``), and after each
+image a small ``/camera/camera_info`` with the same header (``frame_info``: a client
+learns that a frame was taken without receiving the image). Each frame
 shows the newest tool-tip sample stamped at or before the frame's time (the
 exposure) and carries that sample's
 stamp. Nothing is published before the first tool-tip sample.
@@ -38,7 +40,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CameraInfo, Image
 from xyt_common.guard import guard_subscription
 from xyt_common.node_runner import parameter_help, run_node
 from xyt_core.errors import ParameterError
@@ -48,6 +50,8 @@ from xyt_sim.errors import realise
 from xyt_sim.optics import Camera, renderer_arguments
 from xyt_sim.optics import image_point as bench_image_point
 
+from xyt_vision.frame_info import CAMERA_INFO_QOS, CAMERA_INFO_TOPIC
+from xyt_vision.frame_info import frame_info as make_frame_info
 from xyt_vision.image_convert import array_to_image_fields
 from xyt_vision.render import (
     PAPER_SPHERE_DIAMETER_M,
@@ -233,6 +237,7 @@ class SimCamera(Node):
         self._window = (0, None)
 
         self.image_pub = self.create_publisher(Image, IMAGE_TOPIC, IMAGE_QOS)
+        self.info_pub = self.create_publisher(CameraInfo, CAMERA_INFO_TOPIC, CAMERA_INFO_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         tip_qos = QoSProfile(
             depth=50,  # 250 ms at 200 Hz: samples wait in the queue while a frame renders
@@ -314,6 +319,7 @@ class SimCamera(Node):
         msg.header.stamp = tip.header.stamp
         msg.header.frame_id = str(self.p["frame_id"])
         self.image_pub.publish(msg)
+        self.info_pub.publish(make_frame_info(msg))
         self.frames += 1
         self._last_uv = (u, v)
 
