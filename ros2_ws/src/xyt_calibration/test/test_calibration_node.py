@@ -319,44 +319,6 @@ def test_classical_calibration_matches_the_truth(sim):
     sim.results["classical"] = result
 
 
-def test_classical_frames_were_pipelined_and_matched_by_stamp(sim):
-    """Issue 13: the classical run above moved on once a pose's frame was taken (its
-    /camera/camera_info); each recorded centroid is that frame's (same stamp, same u, v in
-    the session bag), and the true tool tip at the frame's stamp is where the recorded
-    joints put it: no frame taken before the stages settled was used."""
-    live = sim.results.get("classical")
-    if live is None:
-        pytest.skip("needs the classical calibration")
-    from xyt_bags.bag import BagReader
-
-    text = (sim.graph.log_dir / "calibration_node.log").read_text(errors="replace")
-    log = [line for line in text.splitlines() if "classical: " in line and "bench s" in line]
-    assert log and "(pipelined)" in log[-1], log
-    bag = Path(live.message.rsplit("(session bag: ", 1)[1].rstrip(")"))
-    centroids, tips = {}, []
-    with BagReader(bag) as reader:
-        for m in reader.messages(["/xyt/centroid", "/xyt/sim/ground_truth/tool_tip"]):
-            t = m.message.header.stamp.sec + m.message.header.stamp.nanosec * 1e-9
-            if m.topic == "/xyt/centroid":
-                centroids[round(t * 1e6)] = m.message
-            else:
-                tips.append((t, m.message.point.x, m.message.point.y))
-    tips.sort()
-    data = read_dataset(live.dataset_path)
-    params = KinematicParameters(sim.truth["gamma"], sim.truth["length"], sim.truth["tau"])
-    stamps = np.array([t for t, _, _ in tips])
-    for i in range(len(data)):
-        stamp = float(data.stamp[i])
-        msg = centroids.get(round(stamp * 1e6))
-        assert msg is not None, f"row {i}: no centroid stamped {stamp}"
-        assert (msg.u, msg.v) == pytest.approx((data.u[i], data.v[i]), abs=1e-9), i
-        k = int(np.searchsorted(stamps, stamp + 1e-9)) - 1  # the camera's exposure sample
-        assert k >= 0 and stamp - stamps[k] < 0.02, (i, stamp)
-        expected = tool_tip_position(data.x[i], data.y[i], data.theta[i], params)
-        seen = np.array(tips[k][1:])
-        assert np.hypot(*(seen - np.asarray(expected))) < 1.0e-6, (i, seen, expected)
-
-
 @pytest.mark.parametrize("model", ["self", "classical"])
 def test_iso9283_validation(sim, model):
     if model not in sim.results:
@@ -409,6 +371,59 @@ def test_markers_show_the_validation_points(sim):
     for name in ("tool_tip/measured", "tool_tip/predicted"):
         at = _xy(now[name, 0].pose.position)
         assert np.hypot(*(at - tip)) < 1.5e-6, (name, at, tip)
+
+
+def test_classical_frames_are_pipelined_and_matched_by_stamp(sim):
+    """Issue 13: a classical run moves on once a pose's frame is taken (its
+    /camera/camera_info); each recorded centroid is that frame's (same stamp, same u, v in
+    the session bag), and the true tool tip when the frame was exposed (sim_camera stamps
+    a frame with its tool-tip sample) is where the recorded joints put it: no frame taken
+    while the stages moved to or away from a pose was used."""
+    if "classical" not in sim.results:
+        pytest.skip("needs the scale and a classical calibration")
+    from rclpy.qos import qos_profile_sensor_data
+    from xyt_bags.bag import BagReader
+
+    tips: list[Any] = []
+    sub = sim.ros.node.create_subscription(
+        PointStamped, "/xyt/sim/ground_truth/tool_tip", tips.append, qos_profile_sensor_data
+    )
+    try:
+        status, result, _ = sim.run("classical", measurements=30, seed=9, apply=False)
+    finally:
+        sim.ros.node.destroy_subscription(sub)
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    text = (sim.graph.log_dir / "calibration_node.log").read_text(errors="replace")
+    log = [line for line in text.splitlines() if "classical: " in line and "bench s" in line]
+    assert log and "(pipelined)" in log[-1], log
+
+    def seconds(stamp: Any) -> int:
+        return round((stamp.sec + stamp.nanosec * 1e-9) * 1e6)  # [us], as the dataset has it
+
+    bag = Path(result.message.rsplit("(session bag: ", 1)[1].rstrip(")"))
+    with BagReader(bag) as reader:
+        centroids = {
+            seconds(m.message.header.stamp): m.message for m in reader.messages(["/xyt/centroid"])
+        }
+    tip_at = {seconds(m.header.stamp): (m.point.x, m.point.y) for m in tips}
+    data = read_dataset(result.dataset_path)
+    assert len(data) == 30
+    params = KinematicParameters(sim.truth["gamma"], sim.truth["length"], sim.truth["tau"])
+    off, checked = [], 0
+    for i in range(len(data)):
+        stamp = round(float(data.stamp[i]) * 1e6)
+        msg = centroids.get(stamp)
+        assert msg is not None, f"row {i}: no centroid stamped {data.stamp[i]}"
+        assert (msg.u, msg.v) == pytest.approx((data.u[i], data.v[i]), abs=1e-9), i
+        if stamp not in tip_at:  # a best-effort sample the harness missed
+            continue
+        checked += 1
+        expected = tool_tip_position(data.x[i], data.y[i], data.theta[i], params)
+        error = float(np.hypot(*(np.array(tip_at[stamp]) - np.asarray(expected))))
+        if error > 1.0e-6:
+            off.append((i, round(error * 1e6, 2)))
+    assert checked >= 20, f"only {checked} of 30 frames' tool-tip samples received"
+    assert not off, f"frames away from the recorded pose (row, um): {off}"
 
 
 def test_robot_description_has_the_active_calibration(sim):

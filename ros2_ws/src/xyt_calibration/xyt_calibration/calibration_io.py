@@ -262,8 +262,9 @@ class RosRig:
     stamped after the last move's ``settled_at`` (+ settle_margin); a driver that leaves
     it 0, or a stamp before the goal was sent (another clock), falls back to when the
     result arrived. `bench_span_s()`: node-clock seconds from the first move's goal
-    to the last frame used (issue 13's bench time). `latency`: where each pose's time
-    went (node clock; `LatencyLog`).
+    to the last frame used (issue 13's bench time), from `start_joints` (the readings
+    when the first goal went out). `latency`: where each pose's time went (node clock;
+    `LatencyLog`).
 
     Pipelining (`pipeline`, `capture`, `resolve`: `procedures.Rig`) is on when the
     parameter says so and the camera has published a CameraInfo (else the sequential
@@ -285,6 +286,7 @@ class RosRig:
         self.first_move_ns: int | None = None
         self.last_frame_ns: int | None = None
         self.latency = LatencyLog()
+        self.start_joints: Joints | None = None  # where the stages were at the first move
         self._returned_ns: int | None = None  # when the last move / frame wait returned
 
     def _now_ns(self) -> int:
@@ -348,6 +350,7 @@ class RosRig:
         sent_ns = self._now_ns()
         if self.first_move_ns is None:
             self.first_move_ns = sent_ns
+            self.start_joints = self.inputs.latest_joints()
         if self._returned_ns is not None:
             self.latency.add("idle before goal", (sent_ns - self._returned_ns) * 1e-9)
         handle = self._wait(client.send_goal_async(goal), p["service_timeout"], "the driver")
@@ -413,6 +416,8 @@ class RosRig:
         stamps = []
         for _ in range(int(self.p["frames_per_sample"])):
             after = self.inputs.wait_frame(after, self.p["vision_timeout"], self.cancelled)
+            if not stamps and self.settled_ns is not None:
+                self.latency.add("settled to frame", (after - self.settled_ns) * 1e-9)
             stamps.append(after)
             self.frames_used += 1
             self.last_frame_ns = after
@@ -427,11 +432,11 @@ class RosRig:
         not-found sample: the procedure measures that pose again.
         """
         samples = []
-        for k, frame_ns in enumerate(pending.stamps_ns):
+        for frame_ns in pending.stamps_ns:
             msg = self.inputs.wait_centroid(
                 frame_ns, self.p["vision_timeout"], self.cancelled, exact=True
             )
-            self._frame_latency(frame_ns, k == 0)
+            self._frame_latency(frame_ns, False)  # (settled to frame: logged by capture)
             if msg is None:
                 reason = "the vision node dropped the frame"
                 return CentroidSample(False, math.nan, math.nan, frame_ns * 1e-9, reason), (

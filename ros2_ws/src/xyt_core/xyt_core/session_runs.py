@@ -319,13 +319,24 @@ def _bench_record(
     session: CalibrationSession, design: Design | None, kept: int, frames: int
 ) -> BenchRecord:
     """Bench seconds and frames of the collection: the rig's (`bench_span_s()`,
-    `frames_used`: RosRig) when it keeps them, else `frames` and no clock."""
+    `frames_used`: RosRig) when it keeps them, else `frames` and no clock.
+
+    The predicted bench seconds are the design's from where the stages were when the
+    first move went out (the rig's `start_joints`), as `bench_span_s` counts them: the
+    design's own `bench_s` starts at its first pose (on the simulator the travel there
+    took up to 6 s of Θ, about what was missing from the prediction)."""
     span = getattr(session.rig, "bench_span_s", None)
     used = getattr(session.rig, "frames_used", None)
     frames = int(used) if isinstance(used, int) and used > 0 else frames
+    predicted = float(design.bench_s) if design is not None else math.nan
+    start = getattr(session.rig, "start_joints", None)
+    if design is not None and len(design) and isinstance(start, Joints):
+        predicted = session.settings.timing().sequence_s(
+            design.x, design.y, design.theta, design.frames, start=(start.x, start.y, start.theta)
+        )
     return BenchRecord(
         predicted_sigma=design.sigma if design is not None else {},
-        predicted_bench_s=float(design.bench_s) if design is not None else math.nan,
+        predicted_bench_s=predicted,
         bench_s=float(span()) if callable(span) else math.nan,
         frames=frames,
         frames_per_pose=frames / kept if kept else math.nan,
