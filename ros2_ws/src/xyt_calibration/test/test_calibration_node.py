@@ -405,7 +405,8 @@ def test_classical_frames_are_pipelined_and_matched_by_stamp(sim):
         centroids = {
             seconds(m.message.header.stamp): m.message for m in reader.messages(["/xyt/centroid"])
         }
-    tip_at = {seconds(m.header.stamp): (m.point.x, m.point.y) for m in tips}
+    tip_at = sorted((seconds(m.header.stamp), m.point.x, m.point.y) for m in tips)
+    tip_us = np.array([t for t, _, _ in tip_at])
     data = read_dataset(result.dataset_path)
     assert len(data) == 30
     params = KinematicParameters(sim.truth["gamma"], sim.truth["length"], sim.truth["tau"])
@@ -415,11 +416,14 @@ def test_classical_frames_are_pipelined_and_matched_by_stamp(sim):
         msg = centroids.get(stamp)
         assert msg is not None, f"row {i}: no centroid stamped {data.stamp[i]}"
         assert (msg.u, msg.v) == pytest.approx((data.u[i], data.v[i]), abs=1e-9), i
-        if stamp not in tip_at:  # a best-effort sample the harness missed
+        # the frame's own sample, or (a best-effort sample the harness missed) the one
+        # before it, at most 20 ms earlier: the stages must be on the pose then too
+        k = int(np.searchsorted(tip_us, stamp, side="right")) - 1
+        if k < 0 or stamp - tip_us[k] > 20_000:
             continue
         checked += 1
         expected = tool_tip_position(data.x[i], data.y[i], data.theta[i], params)
-        error = float(np.hypot(*(np.array(tip_at[stamp]) - np.asarray(expected))))
+        error = float(np.hypot(*(np.array(tip_at[k][1:]) - np.asarray(expected))))
         if error > 1.0e-6:
             off.append((i, round(error * 1e6, 2)))
     assert checked >= 20, f"only {checked} of 30 frames' tool-tip samples received"

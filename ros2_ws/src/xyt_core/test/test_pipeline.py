@@ -265,3 +265,22 @@ def test_pipelined_one_step_servo_revisits_off_target_and_lost_frames():
     for row in rows:  # every kept frame was taken settled at the recorded joints
         q, moving = rig.platform_at(row["stamp"])
         assert not moving and q[:2] == pytest.approx([row["x"], row["y"]], abs=0.5e-6)
+
+
+def test_the_designs_bench_time_takes_the_node_move_overhead():
+    from xyt_core.bench_time import BenchTiming, LatencyLog
+    from xyt_core.session import SessionSettings
+
+    settings = SessionSettings.from_parameters(
+        {"move_overhead": 0.04, "approach_margin": 0.0, "pipeline": True}
+    )
+    timing = settings.timing()
+    assert timing.move_overhead_s == 0.04 and timing.approach_margin_m == 0.0
+    x, y, theta = np.array([0.0, 1e-4, 2e-4]), np.zeros(3), np.zeros(3)
+    plain = BenchTiming(approach_margin_m=0.0).sequence_s(x, y, theta)
+    assert timing.sequence_s(x, y, theta) == pytest.approx(plain + 3 * 0.04)
+    log = LatencyLog()
+    for seconds in (0.01, 0.03, math.nan):
+        log.add("frame to centroid", seconds)
+    assert log.summary() == {"frame to centroid": (pytest.approx(0.02), 0.03, 2)}
+    assert "frame to centroid 20 ms (max 30, n=2)" in log.text()
