@@ -17,8 +17,10 @@ import numpy as np
 
 __all__ = ["BenchTiming", "LatencyLog", "MOVE_OVERHEAD_S"]
 
-#: [s] measured per-move latency on the simulated graph (calibration_node's
-#: ``move_overhead`` default; docs/development.md, "Where a pose's time goes")
+#: [s] per-move latency beyond this model on the simulated graph (calibration_node's
+#: ``move_overhead`` default): measured none, the model's full frame period per
+#: measurement already over-covers the round trips and the wait for a frame by 42 ms
+#: a move (benchmarks/pose_latency.py; docs/development.md, "Where a pose's time goes")
 MOVE_OVERHEAD_S = 0.0
 
 

@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from sensor_msgs.msg import Image  # noqa: E402
+from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
 from xyt_vision.image_convert import image_to_array  # noqa: E402
 from xyt_vision.render import MicroscopeRenderer  # noqa: E402
@@ -26,6 +26,7 @@ def test_folder_is_published_in_name_order_then_the_node_exits(ros, tmp_path):
     images = [r.render(300.0 + 100 * k, 400.0) for k in range(3)]
     for k, img in enumerate(images):
         cv2.imwrite(str(tmp_path / f"frame_{k:03d}.png"), img)
+    infos = ros.collect(CameraInfo, "/camera/camera_info", RELIABLE)
     got = ros.collect(Image, "/camera/image_raw", RELIABLE)
     proc = NodeProcess(
         "xyt_vision",
@@ -43,6 +44,13 @@ def test_folder_is_published_in_name_order_then_the_node_exits(ros, tmp_path):
             assert np.array_equal(_array(msg), img)
         stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got]
         assert stamps == sorted(stamps) and stamps[0] > 0
+        # each image's camera_info carries its header (issue 13: "this frame was taken");
+        # the info subscription may match after the first frames went out
+        wait_for(lambda: len(infos) >= 1, 30, "a camera_info")
+        for info in infos:
+            stamp = info.header.stamp.sec * 10**9 + info.header.stamp.nanosec
+            assert stamp in stamps and info.header.frame_id == "scope"
+            assert (info.width, info.height) == (1024, 768)
     finally:
         proc.stop()
 
