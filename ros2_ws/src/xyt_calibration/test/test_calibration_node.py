@@ -373,6 +373,63 @@ def test_markers_show_the_validation_points(sim):
         assert np.hypot(*(at - tip)) < 1.5e-6, (name, at, tip)
 
 
+def test_classical_frames_are_pipelined_and_matched_by_stamp(sim):
+    """Issue 13: a classical run moves on once a pose's frame is taken (its
+    /camera/camera_info); each recorded centroid is that frame's (same stamp, same u, v in
+    the session bag), and the true tool tip when the frame was exposed (sim_camera stamps
+    a frame with its tool-tip sample) is where the recorded joints put it: no frame taken
+    while the stages moved to or away from a pose was used."""
+    if "classical" not in sim.results:
+        pytest.skip("needs the scale and a classical calibration")
+    from rclpy.qos import qos_profile_sensor_data
+    from xyt_bags.bag import BagReader
+
+    tips: list[Any] = []
+    sub = sim.ros.node.create_subscription(
+        PointStamped, "/xyt/sim/ground_truth/tool_tip", tips.append, qos_profile_sensor_data
+    )
+    try:
+        status, result, _ = sim.run("classical", measurements=30, seed=9, apply=False)
+    finally:
+        sim.ros.node.destroy_subscription(sub)
+    assert status == GoalStatus.STATUS_SUCCEEDED, result.message
+    text = (sim.graph.log_dir / "calibration_node.log").read_text(errors="replace")
+    log = [line for line in text.splitlines() if "classical: " in line and "bench s" in line]
+    assert log and "(pipelined)" in log[-1], log
+
+    def seconds(stamp: Any) -> int:
+        return round((stamp.sec + stamp.nanosec * 1e-9) * 1e6)  # [us], as the dataset has it
+
+    bag = Path(result.message.rsplit("(session bag: ", 1)[1].rstrip(")"))
+    with BagReader(bag) as reader:
+        centroids = {
+            seconds(m.message.header.stamp): m.message for m in reader.messages(["/xyt/centroid"])
+        }
+    tip_at = sorted((seconds(m.header.stamp), m.point.x, m.point.y) for m in tips)
+    tip_us = np.array([t for t, _, _ in tip_at])
+    data = read_dataset(result.dataset_path)
+    assert len(data) == 30
+    params = KinematicParameters(sim.truth["gamma"], sim.truth["length"], sim.truth["tau"])
+    off, checked = [], 0
+    for i in range(len(data)):
+        stamp = round(float(data.stamp[i]) * 1e6)
+        msg = centroids.get(stamp)
+        assert msg is not None, f"row {i}: no centroid stamped {data.stamp[i]}"
+        assert (msg.u, msg.v) == pytest.approx((data.u[i], data.v[i]), abs=1e-9), i
+        # the frame's own sample, or (a best-effort sample the harness missed) the one
+        # before it, at most 20 ms earlier: the stages must be on the pose then too
+        k = int(np.searchsorted(tip_us, stamp, side="right")) - 1
+        if k < 0 or stamp - tip_us[k] > 20_000:
+            continue
+        checked += 1
+        expected = tool_tip_position(data.x[i], data.y[i], data.theta[i], params)
+        error = float(np.hypot(*(np.array(tip_at[k][1:]) - np.asarray(expected))))
+        if error > 1.0e-6:
+            off.append((i, round(error * 1e6, 2)))
+    assert checked >= 20, f"only {checked} of 30 frames' tool-tip samples received"
+    assert not off, f"frames away from the recorded pose (row, um): {off}"
+
+
 def test_robot_description_has_the_active_calibration(sim):
     """Issue 15: a late subscriber gets the URDF of the active calibration (latched): its
     tool-tip FK (yourdfpy) is kinematics.tool_tip_position with the active γ, L, τ; the

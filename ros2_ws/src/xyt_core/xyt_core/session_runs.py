@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from xyt_core.bench_time import BenchTiming
 from xyt_core.calibration_store import Calibration
 from xyt_core.dataset import Dataset
 from xyt_core.design import Design, DesignError, design_classical, design_self_calibration
@@ -318,7 +317,7 @@ def _designed(session: CalibrationSession, method: str, req: Any, count: int, de
         design = design_fn(
             kinematics_of(cal), camera_of(cal), target_sigma=target, n_points=n_points,
             limits=session.limits(), frames_options=(1,), max_bench_s=req.max_bench_s or None,
-            timing=BenchTiming(approach_margin_m=session.settings.approach_margin), **kw,
+            timing=session.settings.timing(), **kw,
         )  # fmt: skip
     except DesignError as exc:
         if not exc.best_sigma:
@@ -340,13 +339,24 @@ def _bench_record(
     session: CalibrationSession, design: Design | None, kept: int, frames: int
 ) -> BenchRecord:
     """Bench seconds and frames of the collection: the rig's (`bench_span_s()`,
-    `frames_used`: RosRig) when it keeps them, else `frames` and no clock."""
+    `frames_used`: RosRig) when it keeps them, else `frames` and no clock.
+
+    The predicted bench seconds are the design's from where the stages were when the
+    first move went out (the rig's `start_joints`), as `bench_span_s` counts them: the
+    design's own `bench_s` starts at its first pose (on the simulator the travel there
+    took up to 6 s of Θ, about what was missing from the prediction)."""
     span = getattr(session.rig, "bench_span_s", None)
     used = getattr(session.rig, "frames_used", None)
     frames = int(used) if isinstance(used, int) and used > 0 else frames
+    predicted = float(design.bench_s) if design is not None else math.nan
+    start = getattr(session.rig, "start_joints", None)
+    if design is not None and len(design) and isinstance(start, Joints):
+        predicted = session.settings.timing().sequence_s(
+            design.x, design.y, design.theta, design.frames, start=(start.x, start.y, start.theta)
+        )
     return BenchRecord(
         predicted_sigma=design.sigma if design is not None else {},
-        predicted_bench_s=float(design.bench_s) if design is not None else math.nan,
+        predicted_bench_s=predicted,
         bench_s=float(span()) if callable(span) else math.nan,
         frames=frames,
         frames_per_pose=frames / kept if kept else math.nan,
