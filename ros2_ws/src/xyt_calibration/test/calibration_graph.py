@@ -91,7 +91,9 @@ def warm_up(client: CalibrationClient, kind: str, tries: int = 6, **refused: Any
     """Round-trip a goal the node refuses (`refused` fields) until one is answered.
 
     A fresh action client's first goal response can be lost while the server has not yet
-    discovered the client's response reader (docs/development.md); a goal that must not
+    discovered the client's response reader (docs/development.md), and so can its first
+    result (get_result is a service of its own): either is waited for with a timeout and
+    another refused goal sent; a goal that must not
     be sent twice (one that moves the stages) goes after this. A refused goal is safe to
     send again.
     """
@@ -104,7 +106,12 @@ def warm_up(client: CalibrationClient, kind: str, tries: int = 6, **refused: Any
         except WaitTimeout:
             continue
         assert handle.accepted, f"{kind} warm-up goal rejected"
-        response = wait_future(handle.get_result_async(), 60.0, f"{kind} warm-up result")
+        try:
+            response = wait_future(handle.get_result_async(), 20.0, f"{kind} warm-up result")
+        except WaitTimeout:
+            # the result comes through its own service, whose first response can be lost
+            # the same way (a clean-clone run under load lost it): another refused goal
+            continue
         # a warm-up goal that ran would have moved the stages: it must have been refused
         assert response.status == GoalStatus.STATUS_ABORTED, (kind, response.result.message)
         assert response.result.message.startswith("refused: "), (kind, response.result.message)
