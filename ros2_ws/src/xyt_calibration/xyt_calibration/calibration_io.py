@@ -312,9 +312,11 @@ class RosRig:
         timeout: float,
         what: str,
         alive: Callable[[], bool] | None = None,
+        result_of: Any = None,
     ) -> Any:
-        """Wait for an rclpy future (`requests.wait_future`); Cancelled on cancel, None on
-        timeout.
+        """Wait for an rclpy future (`requests.wait_future`), or with `result_of` (a goal
+        handle) for its result (`requests.wait_result`: a lost result response is asked
+        for again); Cancelled on cancel, None on timeout.
 
         `alive` (e.g. the driver's action server still being there) is checked once
         a second; three failed checks in a row end the wait with MoveFailed.
@@ -335,6 +337,8 @@ class RosRig:
             return None
 
         try:
+            if result_of is not None:
+                return requests.wait_result(result_of, timeout, what, abort=abort)
             return requests.wait_future(future, timeout, what, abort=abort)
         except requests.RequestTimeout:
             return None
@@ -360,10 +364,11 @@ class RosRig:
             raise MoveFailed(f"the driver rejected the move to {where}")
         try:
             response = self._wait(
-                handle.get_result_async(),
+                None,
                 p["move_timeout"],
                 f"the move to {where}",
                 alive=client.server_is_ready,
+                result_of=handle,
             )
         except Cancelled:
             handle.cancel_goal_async()

@@ -78,10 +78,14 @@ class CalibrationClient:
         return msg
 
     @staticmethod
-    def _wait(future: Any, timeout: float | None, what: str) -> Any:
-        from xyt_common.requests import RequestTimeout, wait_future
+    def _wait(future: Any, timeout: float | None, what: str, result_of: Any = None) -> Any:
+        """A future's result, or with `result_of` (a goal handle) its result, re-asked for
+        if the response is lost (`requests.wait_result`); GoalFailed on timeout."""
+        from xyt_common.requests import RequestTimeout, wait_future, wait_result
 
         try:
+            if result_of is not None:
+                return wait_result(result_of, timeout, what, poll=0.1)
             return wait_future(future, timeout, what, poll=0.1)
         except RequestTimeout as exc:
             raise GoalFailed(str(exc)) from exc
@@ -110,11 +114,11 @@ class CalibrationClient:
         if not handle.accepted:
             raise GoalFailed(f"{ACTIONS[kind][0]} goal rejected")
         try:
-            response = self._wait(handle.get_result_async(), timeout, "result")
+            response = self._wait(None, timeout, "result", result_of=handle)
         except KeyboardInterrupt:
             print("\ncancelling (the stages stop, collected samples are kept) ...", file=sys.stderr)
             handle.cancel_goal_async()
-            response = self._wait(handle.get_result_async(), 60.0, "result after cancel")
+            response = self._wait(None, 60.0, "result after cancel", result_of=handle)
         return response.status, response.result
 
 

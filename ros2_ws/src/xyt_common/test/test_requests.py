@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 
@@ -100,3 +101,64 @@ def test_abort_ends_a_wait_with_its_reason(graph):
     finally:
         release.set()
     assert requests.wait_future(future, 30.0, "answer").success
+
+
+class _LosingClient:
+    """A SafeActionClient that drops the first result response it takes, as a lost first
+    response of a fresh client does (ros2/rmw_fastrtps#390): the loss itself cannot be
+    forced, everything else is real DDS."""
+
+    @staticmethod
+    def create(node, action_type, name):
+        from xyt_common.rclpy_fixes import SafeActionClient
+
+        class Losing(SafeActionClient):
+            dropped = 0
+
+            async def execute(self, taken_data):
+                if "result" in taken_data and not Losing.dropped:
+                    Losing.dropped += 1
+                    taken_data = {k: v for k, v in taken_data.items() if k != "result"}
+                await super().execute(taken_data)
+
+        return Losing(node, action_type, name)
+
+
+def _move_server(server):
+    from rclpy.action import ActionServer
+    from xyt_interfaces.action import MoveJoints
+
+    def execute(handle):
+        handle.succeed()
+        return MoveJoints.Result(x=handle.request.x, message="done")
+
+    return ActionServer(server, MoveJoints, "/lossy_move", execute)
+
+
+def test_a_lost_result_response_is_asked_for_again_once_the_goal_has_ended(graph):
+    from xyt_interfaces.action import MoveJoints
+
+    server, node = graph
+    _move_server(server)
+    client = _LosingClient.create(node, MoveJoints, "/lossy_move")
+    handle = requests.send_goal(client, MoveJoints.Goal(x=1e-3), timeout=30.0, what="mover")
+    response = requests.wait_result(handle, 30.0, "move result", resend_after=0.5)
+    assert type(client).dropped == 1
+    assert response.status == 4 and response.result.x == 1e-3
+    assert response.result.message == "done"
+
+
+def test_without_asking_again_a_lost_result_is_waited_for_in_vain(graph):
+    from xyt_interfaces.action import MoveJoints
+
+    server, node = graph
+    _move_server(server)
+    client = _LosingClient.create(node, MoveJoints, "/lossy_move")
+    handle = requests.send_goal(client, MoveJoints.Goal(x=1e-3), timeout=30.0, what="mover")
+    future = handle.get_result_async()
+    deadline = time.monotonic() + 60.0
+    while not type(client).dropped and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert type(client).dropped == 1
+    with pytest.raises(requests.RequestTimeout, match="no move result within 2 s"):
+        requests.wait_future(future, 2.0, "move result")

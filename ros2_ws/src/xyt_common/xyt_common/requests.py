@@ -10,7 +10,8 @@ once it has waited 100 ms (rmw_fastrtps, ros2/rmw_fastrtps#390) for the
 client's response reader, which a loaded machine may not have discovered by
 then. A request unanswered after `resend_after` seconds is therefore sent
 again, but only where the caller says the request is safe to repeat (a stop,
-a query); a goal or an identification is never re-sent.
+a query, an action's get-result request: `wait_result`); a goal or an
+identification is never re-sent.
 """
 
 from __future__ import annotations
@@ -22,6 +23,10 @@ from typing import Any
 
 #: how long a safe-to-repeat request waits for its answer before it is sent again [s]
 RESEND_AFTER = 5.0
+#: a result request still unanswered after this long is sent again whatever the status [s]
+RESULT_RESEND_EVERY = 30.0
+#: action_msgs/GoalStatus codes of a goal that has ended (SUCCEEDED, CANCELED, ABORTED)
+_ENDED = (4, 5, 6)
 
 
 class RequestTimeout(TimeoutError):
@@ -56,6 +61,56 @@ def wait_future(
         if deadline is not None and time.monotonic() > deadline:
             raise RequestTimeout(f"no {what} within {timeout:g} s")
     return future.result()
+
+
+def wait_result(
+    handle: Any,
+    timeout: float | None,
+    what: str,
+    *,
+    abort: Callable[[], str | None] | None = None,
+    poll: float = 0.05,
+    resend_after: float = RESEND_AFTER,
+    resend_every: float = RESULT_RESEND_EVERY,
+) -> Any:
+    """An accepted goal's result response (`.status`, `.result`), within `timeout` s.
+
+    Get-result is a service of the action of its own, with the goal response's hazard: its
+    first response to a fresh client can be lost (ros2/rmw_fastrtps#390), and the wait
+    would then last the whole timeout. It is a query, safe to repeat: the request is sent
+    again once the goal's status (a topic of its own) has said the goal ended and no
+    result came within `resend_after` s, and every `resend_every` s in any case (a lost
+    status). The first answer wins. `abort` as in `wait_future`.
+    """
+    answered = threading.Event()
+    futures: list[Any] = []
+
+    def send() -> None:
+        future = handle.get_result_async()
+        future.add_done_callback(lambda _f: answered.set())
+        futures.append(future)
+
+    send()
+    last = time.monotonic()
+    deadline = None if timeout is None else last + timeout
+    ended: float | None = None
+    while not answered.wait(poll):
+        if abort is not None:
+            reason = abort()
+            if reason:
+                raise RequestAborted(reason)
+        now = time.monotonic()
+        if deadline is not None and now > deadline:
+            sent = f" (asked {len(futures)} times)" if len(futures) > 1 else ""
+            raise RequestTimeout(f"no {what} within {timeout:g} s{sent}")
+        if ended is None and handle.status in _ENDED:
+            ended = now
+        if (ended is not None and now - max(ended, last) >= resend_after) or (
+            now - last >= resend_every
+        ):
+            send()
+            last = now
+    return next(f for f in futures if f.done()).result()
 
 
 def call_service(

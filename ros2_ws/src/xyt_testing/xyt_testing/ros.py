@@ -174,8 +174,12 @@ class RosHarness:
         )
 
     def result(self, goal_handle: Any, timeout: float = DEFAULT_TIMEOUT) -> Any:
-        """Wait for an accepted goal's result (`.status`, `.result`)."""
-        return wait_future(goal_handle.get_result_async(), timeout, "action result")
+        """Wait for an accepted goal's result (`.status`, `.result`); a lost result
+        response is asked for again (`requests.wait_result`)."""
+        try:
+            return requests.wait_result(goal_handle, timeout, "action result")
+        except requests.RequestTimeout as exc:
+            raise WaitTimeout(f"timed out after {timeout:.0f} s waiting for action result") from exc
 
     def close(self) -> None:
         """Stop spinning and shut the context down."""
