@@ -152,3 +152,61 @@ def test_extended_identify_selects_the_extended_model_and_beats_plain_on_truth(d
     assert extended_px < 0.5 * plain_px, (plain_px, extended_px)
     assert extended_px * CAMERA.scale_m_per_px < 0.5e-6, extended_px
     assert math.isfinite(plain_px)
+
+
+def _cli(capsys, *argv: str) -> tuple[int, str, str]:
+    from xyt_calibration.identify_cli import main
+
+    code = main(list(argv))
+    got = capsys.readouterr()
+    return code, got.out, got.err
+
+
+def test_identify_cli_selects_the_extended_model_and_beats_plain_on_truth(dataset, capsys):
+    import json
+
+    from xyt_core.extended_model import ExtendedModel
+
+    sessions, _ = dataset
+    path = str(sessions / "with-scale.csv")
+    code, out, err = _cli(capsys, "--method", "classical", "--dataset", path, "--json",
+                          "--seed", str(SEED), "--error-model", "extended")  # fmt: skip
+    assert code == 0, err
+    doc = json.loads(out)
+    ext = ExtendedModel.from_dict(doc["extended_model"])
+    assert "rotary_1" in ext.terms
+    plain = Calibration(method="classical", scale=CAMERA.scale_m_per_px, **doc["values"])
+    with_ext = plain.with_updates(extended_model=ext.to_dict())
+    plain_px, extended_px = _held_out_error_px(plain), _held_out_error_px(with_ext)
+    assert extended_px < 0.5 * plain_px, (plain_px, extended_px)
+    # the table says which terms were kept and why
+    code, out, _ = _cli(capsys, "--method", "classical", "--dataset", path,
+                        "--error-model", "extended")  # fmt: skip
+    assert code == 0
+    assert "extended error model" in out and "kept     rotary_1" in out
+    assert "dropped" in out or len(ext.terms) == len(ext.reports)
+
+
+def test_identify_cli_refuses_the_extended_model_where_the_data_cannot_carry_it(
+    dataset, capsys, tmp_path
+):
+    import json
+
+    sessions, arrays = dataset
+    code, _, err = _cli(capsys, "--method", "self", "--dataset", str(sessions / "with-scale.csv"),
+                        "--error-model", "extended")  # fmt: skip
+    assert code == 2 and "needs --method classical" in err and len(err.splitlines()) == 1
+    # the paper's 5 squares: too few Θ, the plain calibration stays and the note says why
+    x, y, theta, u, v = arrays
+    keep = np.isin(np.round(np.degrees(theta)), np.unique(np.round(np.degrees(theta)))[:5])
+    w = DatasetWriter(tmp_path / "five.csv", sequence="classical",
+                      scale_m_per_px=CAMERA.scale_m_per_px, sync_each=False)  # fmt: skip
+    for i in np.flatnonzero(keep):
+        w.append(pose=int(i), x=x[i], y=y[i], theta=theta[i], u=u[i], v=v[i])
+    w.close()
+    code, out, err = _cli(capsys, "--method", "classical", "--dataset", str(tmp_path / "five.csv"),
+                          "--json", "--error-model", "extended")  # fmt: skip
+    assert code == 0, err
+    doc = json.loads(out)
+    assert "extended_model" not in doc
+    assert "5 distinct Theta values" in doc["extended_model_note"]

@@ -1,7 +1,7 @@
 """``identify``: identify calibration parameters from a dataset CSV, without ROS.
 
     identify --method self|classical --dataset FILE [--scale M_PER_PX] [--seed N]
-             [--cost polished|paper] [--json]
+             [--cost polished|paper] [--error-model plain|extended] [--json]
 
 Prints a table for people (µm, degrees, ± one standard deviation, identifiability
 verdict) or, with --json, one JSON object in SI units (see
@@ -10,7 +10,11 @@ the method when the file holds several sequences; classical calibration uses the
 rows with a measured centroid (``dataset.rows_for_method``). The dataset is the
 format xyt writes or a bench export naming ``x_m, y_m, theta_rad[, u_px, v_px]``
 (see ``dataset``). λ comes from --scale or the dataset's ``scale_m_per_px``
-(required for classical). Errors: one line on stderr of at most 200 characters,
+(required for classical). With ``--error-model extended`` (classical only) the extended
+error model is selected on the same measurements as the calibration node does
+(``extended_model.select_for_classical``): the table lists each candidate term, kept or
+dropped and why; the JSON carries it as ``extended_model`` (or ``extended_model_note``
+when none could be identified). Errors: one line on stderr of at most 200 characters,
 exit 2.
 """
 
@@ -24,6 +28,7 @@ from typing import NoReturn
 
 from xyt_core.dataset import DatasetError, read_dataset, rows_for_method
 from xyt_core.errors import bounded
+from xyt_core.extended_model import ExtendedModel, select_for_classical
 from xyt_core.identification import (
     IdentificationResult,
     identify_classical,
@@ -50,6 +55,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--scale", type=float, metavar="M_PER_PX", help="lambda [m/px]")
     p.add_argument("--seed", type=int, default=0, help="differential evolution seed (default 0)")
     p.add_argument("--cost", choices=("polished", "paper"), default="polished")
+    p.add_argument(
+        "--error-model", choices=("plain", "extended"), default="plain",
+        help="classical only: also select the extended error model (default plain)",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object (SI units)")
     return p
 
@@ -114,10 +123,34 @@ def _table(result: IdentificationResult, path: str, scale: float | None) -> str:
     return "\n".join(rows)
 
 
+def _extended_table(model: ExtendedModel | None, note: str) -> str:
+    """The extended model's terms for people: kept (values ± σ, SI) or dropped, and why."""
+    if model is None:
+        return f"extended error model: {note}"
+    rows = [f"extended error model {model.version}: terms kept {list(model.terms) or 'none'}"]
+    for r in model.reports:
+        values = ""
+        if r.kept:
+            v, sd = model.term(r.name)
+            values = " " + ", ".join(f"{a:+.4g} +/- {b:.2g}" for a, b in zip(v, sd, strict=True))
+        rows.append(f"  {'kept' if r.kept else 'dropped':<8} {r.name:<14}{values}  ({r.reason})")
+    sel = model.selection
+    rows.append(
+        f"  held-out RMS {sel.get('cv_rms_plain_px', math.nan):.4f} px (plain) -> "
+        f"{sel.get('cv_rms_px', math.nan):.4f} px; residual RMS {model.residual_rms_px:.4f} px"
+    )
+    return "\n".join(rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``identify``; returns the exit status (0 ok, 2 error)."""
     try:
         args = _parser().parse_args(argv)
+        if args.error_model == "extended" and args.method != "classical":
+            raise _UsageError(
+                "--error-model extended needs --method classical (the self model's one "
+                "image point cannot identify the extended terms)"
+            )
         if args.scale is not None and not (math.isfinite(args.scale) and args.scale > 0):
             raise DatasetError(f"--scale must be finite and > 0 m/px, got {args.scale}")
         data = read_dataset(args.dataset)
@@ -136,6 +169,11 @@ def main(argv: list[str] | None = None) -> int:
             result = identify_classical(
                 data.x, data.y, data.theta, data.u, data.v, scale, seed=args.seed, cost=args.cost
             )
+        extended: tuple[ExtendedModel | None, str] | None = None
+        if args.error_model == "extended":
+            extended = select_for_classical(
+                data.x, data.y, data.theta, data.u, data.v, scale, result.values
+            )
     except _UsageError as exc:
         print(f"{PROG}: error: {exc} (see {PROG} --help)", file=sys.stderr)
         return 2
@@ -152,9 +190,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         out = result.to_dict()
         out["dataset"] = str(args.dataset)
+        if extended is not None:
+            model, note = extended
+            out["extended_model" if model is not None else "extended_model_note"] = (
+                model.to_dict() if model is not None else note
+            )
         print(json.dumps(out, allow_nan=False))
     else:
         print(_table(result, str(args.dataset), scale))
+        if extended is not None:
+            print(_extended_table(*extended))
     return 0
 
 

@@ -75,7 +75,9 @@ from xyt_core.kinematics import (
 __all__ = [
     "BASE_NAMES",
     "DEFAULT_TERMS",
+    "EXTENDED_SQUARES",
     "IMAGE_TERMS",
+    "MIN_EXTENDED_THETAS",
     "MODEL_VERSION",
     "ROBOT_TERMS",
     "TERM_COEFFICIENTS",
@@ -89,6 +91,7 @@ __all__ = [
     "classical_extended_trajectory",
     "distinct_thetas",
     "fit_extended",
+    "select_for_classical",
     "select_model",
 ]
 
@@ -121,6 +124,11 @@ IMAGE_TERMS = ("lens_k1", "scale_gradient")
 DEFAULT_TERMS = ROBOT_TERMS + IMAGE_TERMS
 #: A candidate term enters when the held-out MSE falls by this many standard errors.
 Z_MIN = 3.0
+#: distinct Θ values below which no extended model is identified (no held-out redundancy)
+MIN_EXTENDED_THETAS = 8
+#: Θ values of a classical calibration for the extended model when the goal leaves squares
+#: at 0: Θ diversity separates the rotary harmonics from L, τ, w0 (the paper's 5 cannot)
+EXTENDED_SQUARES = 12
 #: Relative singular-value floor of the column-normalised Jacobian (condition 1e8).
 RANK_TOL = 1e-8
 _BASE_TYPICAL = np.array([1e-3, 1e-6, 1e-2, 1e-3, 1.0, 1.0])
@@ -440,6 +448,35 @@ class TermReport:
 def distinct_thetas(theta: np.ndarray) -> int:
     """How many distinct Θ values (to 1 µrad) a dataset holds."""
     return int(np.unique(np.round(np.mod(np.asarray(theta, float), 2 * math.pi), 6)).size)
+
+
+def select_for_classical(
+    x: np.ndarray,
+    y: np.ndarray,
+    theta: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    scale: float,
+    base: Sequence[float],
+) -> tuple[ExtendedModel | None, str]:
+    """`select_model` on a classical dataset (x, y [m], theta [rad], u, v [px], λ [m/px])
+    about its plain parameters `base` (BASE_NAMES), or (None, why not) when the data cannot
+    support one: fewer than MIN_EXTENDED_THETAS distinct Θ, or select_model's refusal.
+    The one home of this guard for the calibration node and the ``identify`` CLI."""
+    n_theta = distinct_thetas(np.asarray(theta, float))
+    if n_theta < MIN_EXTENDED_THETAS:
+        # The paper's squares: as many Θ offsets as the rotary harmonics, L, τ and w0 have
+        # unknowns; a term fit there takes up the rotary errors and misplaces other points.
+        return None, (
+            f"not identified: {n_theta} distinct Theta values cannot separate the rotary "
+            f"harmonics from L, tau, w0 and the other terms (needs >= {MIN_EXTENDED_THETAS}: "
+            f"ClassicalCalibrate squares, default {EXTENDED_SQUARES} with error_model extended)"
+        )
+    try:
+        data = ClassicalData(*(np.asarray(a, float) for a in (x, y, theta, u, v)), scale)
+        return select_model(data, list(base)), ""
+    except ExtendedModelError as exc:  # e.g. too few measurements: the plain model stays
+        return None, f"not identified: {exc}"
 
 
 def _folds(data: ClassicalData, k: int, seed: int) -> tuple[np.ndarray, str]:

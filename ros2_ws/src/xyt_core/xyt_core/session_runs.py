@@ -34,13 +34,11 @@ from xyt_core.drift import (
     sequence_observation,
 )
 from xyt_core.extended_model import (
+    EXTENDED_SQUARES,
     ROBOT_TERMS,
-    ClassicalData,
     ExtendedModel,
-    ExtendedModelError,
     classical_extended_trajectory,
-    distinct_thetas,
-    select_model,
+    select_for_classical,
 )
 from xyt_core.identification import identify_classical, identify_self_calibration
 from xyt_core.iso9283 import iso9283_summary
@@ -711,13 +709,6 @@ def _resumed_outcome(
     return out
 
 
-#: distinct Θ values below which no extended model is identified (no held-out redundancy)
-MIN_EXTENDED_THETAS = 8
-#: Θ values of a classical calibration for the extended model when the goal leaves squares
-#: at 0: Θ diversity separates the rotary harmonics from L, τ, w0 (the paper's 5 cannot)
-EXTENDED_SQUARES = 12
-
-
 def _default_squares(session: CalibrationSession) -> int:
     """The paper's 5 squares, or EXTENDED_SQUARES with settings.error_model "extended"."""
     return EXTENDED_SQUARES if session.settings.error_model == "extended" else CLASSICAL_SQUARES
@@ -774,21 +765,7 @@ def classical_model_for(
     if error_model != "extended":
         return cal, None
     values = [cal.gamma, cal.length, cal.tau, cal.zeta, cal.u0, cal.v0]
-    n_theta = distinct_thetas(theta)
-    why = ""
-    if n_theta < MIN_EXTENDED_THETAS:
-        # The paper's squares: as many Θ offsets as the rotary harmonics, L, τ and w0 have
-        # unknowns; a term fit there takes up the rotary errors and misplaces other points.
-        why = (
-            f"not identified: {n_theta} distinct Theta values cannot separate the rotary "
-            f"harmonics from L, tau, w0 and the other terms (needs >= {MIN_EXTENDED_THETAS}: "
-            f"ClassicalCalibrate squares, default {EXTENDED_SQUARES} with error_model extended)"
-        )
-    else:
-        try:
-            model = select_model(ClassicalData(x, y, theta, u, v, cal.scale), values)
-        except ExtendedModelError as exc:  # e.g. too few measurements: the plain model stays
-            why = f"not identified: {exc}"
+    model, why = select_for_classical(x, y, theta, u, v, cal.scale, values)
     if why:
         return cal.with_updates(extra={**cal.extra, "extended_model_note": why[:300]}), None
     return cal.with_updates(extended_model=model.to_dict()), model
