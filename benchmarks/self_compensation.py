@@ -10,7 +10,10 @@ by a graph's latencies, so the thermal state at each step differs from accuracy.
 
 Human lines first; the last line is one JSON object.
 
-    python benchmarks/self_compensation.py [--full] [--seeds 1 2 3]
+    python benchmarks/self_compensation.py [--full] [--seeds 1 2 3] [--noise-seeds K]
+
+With --noise-seeds K each budget seed is run K times with fresh repeatability and centroid
+noise, and the mean RP difference (compensated − plain) is printed with its standard error.
 """
 
 from __future__ import annotations
@@ -58,8 +61,12 @@ def predicted_over_measured(summary) -> float:
     return float(predicted / (math.sqrt(err2.mean()) * per_unit))
 
 
-def run_seed(seed: int, full: bool, workdir: Path) -> dict[str, dict[str, float]]:
-    rig = SimRig(bench(seed, noise_seed=100 + seed))
+def run_seed(
+    seed: int, full: bool, workdir: Path, noise_seed: int | None = None
+) -> dict[str, dict[str, float]]:
+    """The protocol on budget seed `seed`; `noise_seed` (default 100 + seed) draws the
+    repeatability and centroid noise."""
+    rig = SimRig(bench(seed, noise_seed=100 + seed if noise_seed is None else noise_seed))
     state = CalibrationState(
         CalibrationStore(workdir / "store"), conditions=lambda: (rig.t, math.nan)
     )
@@ -93,13 +100,54 @@ def run_seed(seed: int, full: bool, workdir: Path) -> dict[str, dict[str, float]
     return out
 
 
+def noise_study(seeds: list[int], full: bool, draws: int) -> int:
+    """RP compensated − plain over `draws` noise draws per budget seed: is a difference of
+    one run (RP of 30 cycles is ±7 %) a bias of the compensation or the draw?"""
+    study: dict[str, dict[str, float]] = {}
+    for seed in seeds:
+        runs = []
+        for k in range(draws):
+            with tempfile.TemporaryDirectory(prefix="xyt-self-comp-") as tmp:
+                runs.append(run_seed(seed, full, Path(tmp), noise_seed=1000 * seed + k))
+        for model in ("self", "classical"):
+            d = np.array([r[f"compensated.{model}"]["RP_um"] - r[f"plain.{model}"]["RP_um"]
+                          for r in runs])  # fmt: skip
+            ap = np.array([r[f"compensated.{model}"]["AP_um"] for r in runs])
+            pm = np.array([r[f"compensated.{model}"]["predicted_over_measured"] for r in runs])
+            got = study[f"seed{seed}.{model}"] = {
+                "RP_difference_mean_um": float(d.mean()),
+                "RP_difference_se_um": float(d.std(ddof=1) / math.sqrt(d.size)),
+                "RP_difference_positive_fraction": float((d > 0).mean()),
+                "compensated_AP_um_mean": float(ap.mean()),
+                "compensated_AP_le_0_5_fraction": float((ap <= 0.5).mean()),
+                "predicted_over_measured_mean": float(pm.mean()),
+            }
+            print(
+                f"seed {seed} {model:<9} RP comp-plain {got['RP_difference_mean_um']:+.4f} "
+                f"± {got['RP_difference_se_um']:.4f} um (positive in "
+                f"{got['RP_difference_positive_fraction']:.0%} of {draws}); compensated AP "
+                f"mean {got['compensated_AP_um_mean']:.3f} um, <= 0.5 um in "
+                f"{got['compensated_AP_le_0_5_fraction']:.0%}; predicted/measured mean "
+                f"{got['predicted_over_measured_mean']:.2f}",
+                flush=True,
+            )
+    print(json.dumps({"full": full, "noise_draws": draws, "study": study}))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--full", action="store_true", help="72 poses, 1081 measurements, 30 cycles"
     )
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    parser.add_argument(
+        "--noise-seeds", type=int, default=0, metavar="K",
+        help="instead: K noise draws per budget seed, and the mean RP difference with its SE",
+    )  # fmt: skip
     args = parser.parse_args(argv)
+    if args.noise_seeds:
+        return noise_study(args.seeds, args.full, args.noise_seeds)
     results = {}
     for seed in args.seeds:
         with tempfile.TemporaryDirectory(prefix="xyt-self-comp-") as tmp:
