@@ -22,7 +22,7 @@ from rclpy.node import Node
 from xyt_calibration.self_calib import CalibrationClient
 from xyt_calibration.sim_graph import SimGraph
 from xyt_common.rclpy_fixes import Spinner
-from xyt_testing.ros import RosHarness, wait_future
+from xyt_testing.ros import RosHarness, wait_future, wait_result
 from xyt_testing.wait import WaitTimeout
 
 #: per CalibrationClient action, goal fields the node refuses before anything moves or is
@@ -92,8 +92,8 @@ def warm_up(client: CalibrationClient, kind: str, tries: int = 6, **refused: Any
 
     A fresh action client's first goal response can be lost while the server has not yet
     discovered the client's response reader (docs/development.md), and so can its first
-    result (get_result is a service of its own): either is waited for with a timeout and
-    another refused goal sent; a goal that must not
+    result (get_result is a service of its own; `wait_result` asks for it again): either is
+    waited for with a timeout and another refused goal sent; a goal that must not
     be sent twice (one that moves the stages) goes after this. A refused goal is safe to
     send again.
     """
@@ -107,7 +107,7 @@ def warm_up(client: CalibrationClient, kind: str, tries: int = 6, **refused: Any
             continue
         assert handle.accepted, f"{kind} warm-up goal rejected"
         try:
-            response = wait_future(handle.get_result_async(), 20.0, f"{kind} warm-up result")
+            response = wait_result(handle, 20.0, f"{kind} warm-up result")
         except WaitTimeout:
             # the result comes through its own service, whose first response can be lost
             # the same way (a clean-clone run under load lost it): another refused goal

@@ -598,6 +598,7 @@ def test_designed_self_calibration_one_step_servo_matches_the_truth(sim):
 
 def test_unreachable_target_sigma_is_refused_before_any_motion(sim):
     csvs = set((sim.work / "sessions").glob("*.csv"))
+    bags = set((sim.work / "sessions").glob("*-bag"))
     t0, before, _ = _joint_state(sim)
     status, result, feedback = sim.run(
         "self", design="optimal", target_sigma_names=["length"], target_sigma_values=[1e-12]
@@ -606,6 +607,9 @@ def test_unreachable_target_sigma_is_refused_before_any_motion(sim):
     assert result.message.startswith("refused: ") and "best achievable" in result.message
     assert "length" in result.message and not feedback
     assert result.dataset_path == "" and set((sim.work / "sessions").glob("*.csv")) == csvs
+    # record_sessions is on: a refused goal's bag (no session ran) is not left behind
+    assert set((sim.work / "sessions").glob("*-bag")) == bags
+    assert "session bag" not in result.message
     _, after, velocity = _joint_state(sim, after=t0 + 0.5)
     assert np.all(velocity == 0.0) and after == pytest.approx(before, abs=1e-9)
 
@@ -658,7 +662,7 @@ def _seconds(stamp):
 
 
 def test_cancel_stops_the_stages_and_keeps_the_samples(sim):
-    from xyt_testing.ros import wait_future
+    from xyt_testing.ros import wait_future, wait_result
 
     client = sim.client.clients["classical"]
     goal = sim.client.goal("classical", measurements=1081, seed=1)
@@ -671,7 +675,7 @@ def test_cancel_stops_the_stages_and_keeps_the_samples(sim):
     assert handle.accepted
     wait_for(lambda: seen and seen[-1].measurements >= 6, 120, "6 classical measurements")
     wait_future(handle.cancel_goal_async(), 30, "cancel response")
-    response = wait_future(handle.get_result_async(), 60, "result after cancel")
+    response = wait_result(handle, 60, "result after cancel")
     assert response.status == GoalStatus.STATUS_CANCELED, response.result.message
     result = response.result
     assert "cancelled" in result.message and result.dataset_path

@@ -21,7 +21,7 @@ from calibration_graph import calibration_graph, data_params  # noqa: E402
 from xyt_calibration.demo import read_truth  # noqa: E402
 from xyt_core.dataset import DatasetWriter, read_dataset  # noqa: E402
 from xyt_core.sequences import self_calibration_poses  # noqa: E402
-from xyt_testing.ros import wait_for, wait_future  # noqa: E402
+from xyt_testing.ros import wait_for, wait_future, wait_result  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -67,7 +67,7 @@ def _interrupted(sim, after: int):
         f"{after} self-calibration poses",
     )
     wait_future(handle.cancel_goal_async(), 30, "cancel response")
-    response = wait_future(handle.get_result_async(), 60, "result after cancel")
+    response = wait_result(handle, 60, "result after cancel")
     assert response.status == GoalStatus.STATUS_CANCELED, response.result.message
     return response.result
 

@@ -42,6 +42,15 @@ def wait_future(future: Any, timeout: float = DEFAULT_TIMEOUT, what: str = "futu
         raise WaitTimeout(f"timed out after {timeout:.0f} s waiting for {what}") from exc
 
 
+def wait_result(goal_handle: Any, timeout: float = DEFAULT_TIMEOUT, what: str = "result") -> Any:
+    """An accepted goal's result response (`.status`, `.result`), a lost response asked for
+    again (`xyt_common.requests.wait_result`); WaitTimeout after `timeout` s."""
+    try:
+        return requests.wait_result(goal_handle, timeout, what)
+    except requests.RequestTimeout as exc:
+        raise WaitTimeout(f"timed out after {timeout:.0f} s waiting for {what}") from exc
+
+
 class RosHarness:
     """A context, a node and a multi-threaded executor spinning in a thread."""
 
@@ -176,10 +185,7 @@ class RosHarness:
     def result(self, goal_handle: Any, timeout: float = DEFAULT_TIMEOUT) -> Any:
         """Wait for an accepted goal's result (`.status`, `.result`); a lost result
         response is asked for again (`requests.wait_result`)."""
-        try:
-            return requests.wait_result(goal_handle, timeout, "action result")
-        except requests.RequestTimeout as exc:
-            raise WaitTimeout(f"timed out after {timeout:.0f} s waiting for action result") from exc
+        return wait_result(goal_handle, timeout, "action result")
 
     def close(self) -> None:
         """Stop spinning and shut the context down."""
