@@ -135,10 +135,19 @@ class CalibrationActions:
             return None
 
     def _stop_recording(self, recorder: Any, result: Any) -> None:
+        """Close the session bag and name it in the result; the bag of a refused goal (no
+        session ran: nothing to replay) is deleted instead of left as clutter."""
+        refused = getattr(result, "message", "").startswith("refused: ")
         try:
-            report = recorder.stop(quiet=0.05)
+            report = recorder.stop(quiet=0.0 if refused else 0.05)
         except Exception as exc:  # noqa: BLE001 - the dataset CSV still holds every sample
             self.get_logger().error(f"session recording failed: {exc}")
+            return
+        if refused:
+            import shutil
+
+            shutil.rmtree(report.path, ignore_errors=True)
+            self.get_logger().info(f"session bag of a refused goal discarded: {report.path}")
             return
         self.get_logger().info(report.summary())
         if hasattr(result, "message"):
