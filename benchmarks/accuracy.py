@@ -140,15 +140,9 @@ def reanchor_bench_s(result: object) -> float:
 def drift_figures(args: argparse.Namespace) -> dict[str, float]:
     """Re-anchor after a 1 K warm-up that follows the calibration (see the docstring)."""
     import os
-    import time
 
-    import rclpy
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from sensor_msgs.msg import Temperature
-    from xyt_calibration.self_calib import CalibrationClient, sim_params
-    from xyt_calibration.sim_graph import SimGraph
-    from xyt_common.rclpy_fixes import Spinner
+    from xyt_calibration.self_calib import sim_params
+    from xyt_calibration.sim_graph import SimGraph, graph_node
 
     nan = math.nan
     out = {"after_K": nan, "cold_AP_um": nan, "plain_AP_um": nan, "reanchored_AP_um": nan,
@@ -164,70 +158,65 @@ def drift_figures(args: argparse.Namespace) -> dict[str, float]:
         f"base: {base}\nthermal:\n  warmup_k: 1.0\n  warmup_time_constant_s: 60.0\n"
         "  start_s: -1.0e6\n  room_amplitude_k: 0.0\n"
     )
-    own = not rclpy.ok()
-    if own:
-        rclpy.init()
     graph = SimGraph(time_scale=args.time_scale, params=sim_params(work), log_dir=work / "logs",
                      error_budget=budget, budget_seed=args.budget_seed)  # fmt: skip
-    node = spinner = None
     temps: list[float] = []
     try:
-        graph.start()
-        graph.wait_ready(timeout=120.0)
-        node = Node(f"xyt_bench_drift_{os.getpid()}",
-                    parameter_overrides=[Parameter("use_sim_time", value=True)])  # fmt: skip
-        node.create_subscription(Temperature, "/xyt/sim/temperature",
-                                 lambda m: temps.append(m.temperature), 10)  # fmt: skip
-        spinner = Spinner(node)
-        client = CalibrationClient(node)
-
-        def run(kind: str, **fields: object) -> object:
-            status, result = client.run(kind, client.goal(kind, **fields), None, 3600.0)
-            if status != 4:  # GoalStatus.STATUS_SUCCEEDED
-                raise RuntimeError(f"{kind}: {result.message}")
-            return result
-
-        cycles = 5 if args.quick else 30
-        run("scale", repetitions=5, apply=True)
-        # the model a cell would re-anchor: the extended one (the plain one's own error,
-        # 1.2 um cold on budget seed 2, would hide what the re-anchor restores)
-        if not set_parameter(parameter_client(node, "calibration_node"), "error_model",
-                             DRIFT_ERROR_MODEL):  # fmt: skip
-            raise RuntimeError(f"calibration_node refused error_model {DRIFT_ERROR_MODEL}")
-        out["error_model"] = DRIFT_ERROR_MODEL
-        run("classical", measurements=EXTENDED_MEASUREMENTS, apply=True)
-        cold_t = temps[-1] if temps else nan
-        out["cold_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
-        if not set_parameter(parameter_client(node, "sim_stage"), "warmup_now", True):
-            raise RuntimeError("sim_stage refused warmup_now")
-        deadline = time.monotonic() + 2 * 600.0 / args.time_scale + 60.0
-        while not (temps and temps[-1] - cold_t >= 0.99) and time.monotonic() < deadline:
-            time.sleep(0.5)  # a benchmark: waits for the simulated warm-up to end
-        out["after_K"] = (temps[-1] - cold_t) if temps else nan
-        out["plain_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
-        re = run("reanchor", apply=True)
-        out["reanchor_sim_s"], out["reanchor_poses"] = re.bench_s, int(re.poses)
-        out["reanchor_bench_s"] = reanchor_bench_s(re)
-        out["reanchor_tip_shift_um"] = re.tip_shift_m * 1e6
-        out["reanchor_tip_sigma_um"] = re.tip_shift_sigma_m * 1e6
-        out["reanchored_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
-        print(
-            f"drift: dT {out['after_K']:+.3f} K after the calibration: AP cold "
-            f"{out['cold_AP_um']:.3f} um, plain {out['plain_AP_um']:.3f} um, re-anchored "
-            f"{out['reanchored_AP_um']:.3f} um ({re.poses} poses, "
-            f"{out['reanchor_bench_s']:.1f} s bench, {re.bench_s:.1f} s simulated)"
-        )
+        with graph_node(graph, f"xyt_bench_drift_{os.getpid()}") as node:
+            _drift_steps(node, args, out, temps)
     except Exception as exc:  # noqa: BLE001 - the benchmark reports the other figures
         print(f"drift: failed: {exc}")
-    finally:
-        if spinner is not None:
-            spinner.stop()
-        if node is not None:
-            node.destroy_node()
-        graph.stop()
-        if own and rclpy.ok():
-            rclpy.shutdown()
     return out
+
+
+def _drift_steps(node: object, args: argparse.Namespace, out: dict, temps: list[float]) -> None:
+    """drift_figures' steps on the running drift graph, `out` filled as they go."""
+    import time
+
+    from sensor_msgs.msg import Temperature
+    from xyt_calibration.self_calib import CalibrationClient
+
+    nan = math.nan
+    node.create_subscription(Temperature, "/xyt/sim/temperature",
+                             lambda m: temps.append(m.temperature), 10)  # fmt: skip
+    client = CalibrationClient(node)
+
+    def run(kind: str, **fields: object) -> object:
+        status, result = client.run(kind, client.goal(kind, **fields), None, 3600.0)
+        if status != 4:  # GoalStatus.STATUS_SUCCEEDED
+            raise RuntimeError(f"{kind}: {result.message}")
+        return result
+
+    cycles = 5 if args.quick else 30
+    run("scale", repetitions=5, apply=True)
+    # the model a cell would re-anchor: the extended one (the plain one's own error,
+    # 1.2 um cold on budget seed 2, would hide what the re-anchor restores)
+    if not set_parameter(parameter_client(node, "calibration_node"), "error_model",
+                         DRIFT_ERROR_MODEL):  # fmt: skip
+        raise RuntimeError(f"calibration_node refused error_model {DRIFT_ERROR_MODEL}")
+    out["error_model"] = DRIFT_ERROR_MODEL
+    run("classical", measurements=EXTENDED_MEASUREMENTS, apply=True)
+    cold_t = temps[-1] if temps else nan
+    out["cold_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
+    if not set_parameter(parameter_client(node, "sim_stage"), "warmup_now", True):
+        raise RuntimeError("sim_stage refused warmup_now")
+    deadline = time.monotonic() + 2 * 600.0 / args.time_scale + 60.0
+    while not (temps and temps[-1] - cold_t >= 0.99) and time.monotonic() < deadline:
+        time.sleep(0.5)  # a benchmark: waits for the simulated warm-up to end
+    out["after_K"] = (temps[-1] - cold_t) if temps else nan
+    out["plain_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
+    re = run("reanchor", apply=True)
+    out["reanchor_sim_s"], out["reanchor_poses"] = re.bench_s, int(re.poses)
+    out["reanchor_bench_s"] = reanchor_bench_s(re)
+    out["reanchor_tip_shift_um"] = re.tip_shift_m * 1e6
+    out["reanchor_tip_sigma_um"] = re.tip_shift_sigma_m * 1e6
+    out["reanchored_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
+    print(
+        f"drift: dT {out['after_K']:+.3f} K after the calibration: AP cold "
+        f"{out['cold_AP_um']:.3f} um, plain {out['plain_AP_um']:.3f} um, re-anchored "
+        f"{out['reanchored_AP_um']:.3f} um ({re.poses} poses, "
+        f"{out['reanchor_bench_s']:.1f} s bench, {re.bench_s:.1f} s simulated)"
+    )
 
 
 def parameter_client(node: object, target: str) -> object:

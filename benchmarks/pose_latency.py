@@ -53,12 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workdir", type=Path, default=None)
     args = parser.parse_args(argv)
 
-    import rclpy
     from rcl_interfaces.srv import SetParameters
-    from rclpy.node import Node
     from xyt_calibration.self_calib import CalibrationClient, GoalFailed
-    from xyt_calibration.sim_graph import SimGraph
-    from xyt_common.rclpy_fixes import Spinner
+    from xyt_calibration.sim_graph import SimGraph, graph_node
     from xyt_common.ros_domain import claim_domain_id
 
     sys.path.insert(0, str(Path(__file__).parent))
@@ -74,15 +71,9 @@ def main(argv: list[str] | None = None) -> int:
         }
     }
     claim_domain_id()
-    rclpy.init()
     out: dict[str, dict] = {}
     graph = SimGraph(time_scale=args.time_scale, params=params, log_dir=work / "logs")
-    node = spinner = None
-    try:
-        graph.start()
-        graph.wait_ready(timeout=120.0)
-        node = Node("pose_latency")
-        spinner = Spinner(node)
+    with graph_node(graph, "pose_latency", sim_time=False) as node:
         client = CalibrationClient(node)
         setter = node.create_client(SetParameters, "/calibration_node/set_parameters")
         refused = {"classical": {"squares": 5, "measurements": 1}, "scale": {"width": -1.0}}
@@ -129,14 +120,6 @@ def main(argv: list[str] | None = None) -> int:
             )
             for name, (mean, peak, count) in latency.items():
                 print(f"  {name}: {mean * 1e3:.0f} ms (max {peak * 1e3:.0f}, n={count})")
-    finally:
-        if spinner is not None:
-            spinner.stop()
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-        graph.stop()
     print(json.dumps(out))
     return 0
 

@@ -356,11 +356,7 @@ def run_demo(
     on_node(node): called with the demo's (spun, sim-time) node before the first step,
     e.g. to subscribe to the simulator's ground truth (benchmarks/accuracy.py);
     on_step(name): called before each step (e.g. to set a node parameter)."""
-    import rclpy
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
-    from xyt_common.rclpy_fixes import Spinner
 
     from xyt_calibration.self_calib import (
         ACTIONS,
@@ -369,7 +365,7 @@ def run_demo(
         feedback_detail,
         sim_params,
     )
-    from xyt_calibration.sim_graph import SimGraph
+    from xyt_calibration.sim_graph import SimGraph, graph_node
 
     workdir = config.workdir or Path(tempfile.mkdtemp(prefix="xyt-demo-"))
     workdir.mkdir(parents=True, exist_ok=True)
@@ -378,10 +374,6 @@ def run_demo(
     params = sim_params(workdir)
     for node_name, values in config.graph_params.items():
         params.setdefault(node_name, {}).update(values)
-    own_context = not rclpy.ok()
-    if own_context:
-        # Ctrl-C arrives as KeyboardInterrupt with the context alive (goal cancelled).
-        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     graph = SimGraph(
         time_scale=config.time_scale,
         params=params,
@@ -390,20 +382,14 @@ def run_demo(
         budget_seed=config.budget_seed,
     )
     steps: dict[str, StepOutcome] = {}
-    node = spinner = None
-    try:
-        say(
-            f"starting the simulated graph (time scale {config.time_scale:g}, ROS domain "
-            f"{os.environ.get('ROS_DOMAIN_ID', '0')}, error budget {config.error_budget} seed "
-            f"{config.budget_seed}); files in {workdir}"
-        )
-        graph.start()
-        graph.wait_ready(timeout=120.0)
-        node = Node(
-            f"xyt_demo_{os.getpid()}",
-            parameter_overrides=[Parameter("use_sim_time", value=True)],
-        )
-        spinner = Spinner(node)
+    say(
+        f"starting the simulated graph (time scale {config.time_scale:g}, ROS domain "
+        f"{os.environ.get('ROS_DOMAIN_ID', '0')}, error budget {config.error_budget} seed "
+        f"{config.budget_seed}); files in {workdir}"
+    )
+    # Ctrl-C arrives as KeyboardInterrupt with the context alive (goal cancelled).
+    init = {"signal_handler_options": SignalHandlerOptions.NO}
+    with graph_node(graph, f"xyt_demo_{os.getpid()}", init=init) as node:
         observer = GraphObserver(node)
         truth = read_truth(node)
         client = CalibrationClient(node)
@@ -456,14 +442,6 @@ def run_demo(
                 break
         report = combined_report(workdir / "reports", truth, steps)
         return steps, truth, report, workdir
-    finally:
-        if spinner is not None:
-            spinner.stop()
-        if node is not None:
-            node.destroy_node()
-        graph.stop()
-        if own_context and rclpy.ok():
-            rclpy.shutdown()
 
 
 def summary_lines(

@@ -8,6 +8,9 @@ resolved the way `ros2 run` resolves executables and each with
 both sim_stage and sim_camera, so the stage and the camera are one bench
 (docs/error_budget.md).
 
+`graph_node` is the one bring-up and teardown of a graph with a spun node of the calling
+process (the demo and the benchmarks use it).
+
 Call `xyt_common.ros_domain.claim_domain_id()` before `rclpy.init` in the
 process that starts the graph: the graph then has a ROS domain of its own and
 can never reach (or be reached by) a real bench or another simulated graph.
@@ -21,7 +24,8 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -209,3 +213,43 @@ class SimGraph:
         tb: TracebackType | None,
     ) -> None:
         self.stop()
+
+
+@contextmanager
+def graph_node(
+    graph: SimGraph,
+    name: str,
+    *,
+    ready_timeout: float = 120.0,
+    sim_time: bool = True,
+    init: Mapping[str, Any] | None = None,
+) -> Iterator[Any]:
+    """Start `graph`, wait until it is ready, and yield a node `name` of this process spun
+    on a background thread (``rclpy_fixes.Spinner``), with use_sim_time unless `sim_time`
+    is False. On the way out, also on an error: stop spinning, destroy the node, stop the
+    graph, and shut rclpy down if this call initialised it (`init`: rclpy.init's keyword
+    arguments then; rclpy already up is used as it is)."""
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from xyt_common.rclpy_fixes import Spinner
+
+    own = not rclpy.ok()
+    if own:
+        rclpy.init(**dict(init or {}))
+    node = spinner = None
+    try:
+        graph.start()
+        graph.wait_ready(timeout=ready_timeout)
+        overrides = [Parameter("use_sim_time", value=True)] if sim_time else []
+        node = Node(name, parameter_overrides=overrides)
+        spinner = Spinner(node)
+        yield node
+    finally:
+        if spinner is not None:
+            spinner.stop()
+        if node is not None:
+            node.destroy_node()
+        graph.stop()
+        if own and rclpy.ok():
+            rclpy.shutdown()
