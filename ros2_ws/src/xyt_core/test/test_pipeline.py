@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 from xyt_core.identification import identify_classical
 from xyt_core.kinematics import (
+    PAPER_CAMERA,
+    PAPER_SELF_CALIBRATION,
     CameraParameters,
     KinematicParameters,
     robot_to_image,
@@ -34,8 +36,8 @@ from xyt_core.procedures import (
 from xyt_core.sequences import classical_poses, self_calibration_poses
 from xyt_core.servo import PosePredictor, ServoConfig
 
-TRUE = KinematicParameters(gamma=-0.0096, length=86.9e-6, tau=4.310)
-CAMERA = CameraParameters(scale=0.9379e-6, zeta=-0.025, u0=841.093, v0=157.548)
+TRUE = PAPER_SELF_CALIBRATION  # the simulated truth of these tests: the paper's figures
+CAMERA = PAPER_CAMERA
 CENTRE = (511.5, 383.5)
 FRAME = 1 / 7.5  # [s] camera period
 VISION = 0.06  # [s] frame stamp -> centroid arrival

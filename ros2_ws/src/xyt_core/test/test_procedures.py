@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from xyt_core.identification import identify_classical, identify_self_calibration
 from xyt_core.kinematics import (
+    PAPER_CAMERA,
+    PAPER_SELF_CALIBRATION,
     CameraParameters,
     JointLimits,
     KinematicParameters,
@@ -39,8 +41,8 @@ from xyt_core.sequences import (
 )
 from xyt_core.servo import image_jacobian, jacobian_to_text, servoed_joints
 
-TRUE = KinematicParameters(gamma=-0.0096, length=86.9e-6, tau=4.310)
-CAMERA = CameraParameters(scale=0.9379e-6, zeta=-0.025, u0=841.093, v0=157.548)
+TRUE = PAPER_SELF_CALIBRATION  # the simulated truth of these tests: the paper's figures
+CAMERA = PAPER_CAMERA
 CENTRE = (511.5, 383.5)
 RADIUS_PX = 107.0
 
