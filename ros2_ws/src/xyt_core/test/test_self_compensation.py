@@ -29,6 +29,7 @@ from xyt_core.sequences import (
     RobotFrameProbe,
     ScalePath,
     locate_robot_frame,
+    origin_with_displacement,
     probe_tool_vector,
 )
 from xyt_core.session import (
@@ -127,6 +128,42 @@ def test_probe_tool_vector_is_the_tool_vector_now_and_removes_a_models_displacem
     assert np.hypot(*(probe_tool_vector(loc) - truth)) > 20 * lens  # without it, off
     with pytest.raises(ValueError, match="4 finite"):
         probe_tool_vector(loc, np.zeros((3, 2)))
+
+
+def test_origin_with_the_models_displacement_maps_the_true_tip_at_the_probe_theta():
+    # only the second run-out harmonic (the same at Θ0 and Θ0 + π): it moves the mean of the
+    # probe pair's images, which locate_robot_frame reads as eq. 1's rotation centre
+    off = {
+        "linear": dict.fromkeys(("pitch_rad", "yaw_rad", "roll_rad", "straightness_m",
+                                 "scale_error"), 0.0),
+        "rotary": {**dict.fromkeys(("runout_1_m", "wobble_1_rad", "wobble_2_rad",
+                                    "angle_error_1_rad", "angle_error_2_rad",
+                                    "angle_error_3_rad"), 0.0), "runout_2_m": 1.0e-6},
+        "thermal": dict.fromkeys(("warmup_k", "room_amplitude_k"), 0.0),
+        "camera": dict.fromkeys(("distortion_k1", "distortion_k2", "scale_gradient"), 0.0),
+    }  # fmt: skip
+    sim = bench(1, off)
+    probe = RobotFrameProbe(x=300e-6, y=210e-6, dx=100e-6)
+    tips, w = _images(GEOMETRY, sim.errors, probe.poses())
+    dh = np.array([ideal_tool_tip(GEOMETRY, p.x, p.y, p.theta) for p in probe.poses()])
+    displacement = tips - dh
+    assert np.hypot(*displacement[:2].mean(axis=0)) > 0.2e-6  # the harmonic moves the centre
+    loc = locate_robot_frame(probe, w, GEOMETRY.gamma, CAMERA.scale_m_per_px, CAMERA.zeta)
+    # test points at the probe's Θ: the image of the true tip, read through the located frame,
+    # must be the true tip (the model is the truth here: DH plus the true displacement)
+    joints = [(220e-6, 150e-6), (360e-6, 270e-6), (40e-6, 30e-6)]
+    true = np.array([tool_tip(GEOMETRY, sim.errors, x, y, probe.theta0, 0.0) for x, y in joints])
+    seen = np.array([image_point(t, CAMERA, sim.errors, 0.0) for t in true])
+
+    def read(u0v0):
+        cam = CameraParameters(CAMERA.scale_m_per_px, CAMERA.zeta, *u0v0)
+        return np.array([image_to_robot(s, cam) for s in seen])
+
+    off_plain = np.max(np.hypot(*(read((loc.u0, loc.v0)) - true).T))
+    off_model = np.max(np.hypot(*(read(origin_with_displacement(loc, displacement)) - true).T))
+    assert off_plain > 0.2e-6 and off_model < 0.02e-6, (off_plain, off_model)
+    with pytest.raises(ValueError, match="4 finite"):
+        origin_with_displacement(loc, np.zeros((2, 2)))
 
 
 def test_located_covariance_matches_the_monte_carlo_scatter_of_the_measured_error():

@@ -41,6 +41,7 @@ __all__ = [
     "ValidationMove",
     "ValidationPlan",
     "locate_robot_frame",
+    "origin_with_displacement",
     "probe_tool_vector",
     "classical_poses",
     "scale_from_path",
@@ -352,6 +353,27 @@ def locate_robot_frame(
         zeta, float(w0[0]), float(w0[1]), float(centre_a[0]), float(centre_a[1]), lam,
         tuple((float(a), float(b)) for a, b in w),
     )  # fmt: skip
+
+
+def origin_with_displacement(
+    location: RobotFrameLocation, displacement: np.ndarray
+) -> tuple[float, float]:
+    """The frame origin (u0, v0) [px] of eq. 8 for a model whose tip is eq. 1's plus
+    `displacement` (4, 2) [m] at the probe poses (``probe_tool_vector``'s).
+
+    `locate_robot_frame` takes the mean of the Θ0 / Θ0 + π images at X for eq. 1's rotation
+    centre; a displacement that is the same at both (the second run-out harmonic, the axes'
+    errors at the probe joints) moves that mean, so the model's centre is eq. 1's plus the
+    pair's mean displacement Δ̄: w0 = w_c − (1/λ) R (p_c + Δ̄) = w0_eq1 − (1/λ) R Δ̄.
+    """
+    d = np.asarray(displacement, float)
+    if d.shape != (4, 2) or not np.all(np.isfinite(d)):
+        raise ValueError(f"displacement must be 4 finite (x, y) rows, got shape {d.shape}")
+    w0 = (
+        np.array([location.u0, location.v0])
+        - image_rotation(location.zeta) @ d[:2].mean(axis=0) / location.scale
+    )
+    return float(w0[0]), float(w0[1])
 
 
 def probe_tool_vector(

@@ -75,6 +75,7 @@ from xyt_core.sequences import (
     ScalePath,
     ValidationPlan,
     classical_poses,
+    origin_with_displacement,
     probe_tool_vector,
     scale_from_path,
     self_calibration_poses,
@@ -858,7 +859,9 @@ def run_validate(session: CalibrationSession, req: ValidateRequest) -> Validatio
             session, cal, scale, report, store=not compensated
         )
         if compensated and extended is not None:
-            cal, extended, note = _reanchored_tool(session, cal, extended, frame, location)
+            cal, extended, camera, note = _reanchored_tool(
+                session, cal, extended, frame, location, camera
+            )
             compensated += note
     else:
         camera = camera_of(cal)
@@ -1091,17 +1094,23 @@ def _reanchored_tool(
     ext: ExtendedModel,
     info: LocatedFrame,
     location: RobotFrameLocation,
-) -> tuple[Calibration, ExtendedModel, str]:
+    camera: CameraParameters,
+) -> tuple[Calibration, ExtendedModel, CameraParameters, str]:
     """The compensated self model's L and τ re-anchored on its frame's probe images
     (``sequences.probe_tool_vector``, the extended model's displacement at the probe poses
     removed): the tool drifts with temperature between the self-calibration and the
     validation, the probe sees where it is now. L, τ's covariance becomes the probe's:
     per axis (centroid² λ² + the tip's scatter) / 4 (two pairs, each a difference over 2);
     their correlation with γ is dropped, and with the frame's origin (the same images)
-    ignored."""
+    ignored.
+
+    The located `camera`'s origin moves by the model's mean displacement at the Θ0 / Θ0 + π
+    probe pair (``sequences.locate_robot_frame`` takes the mean of the two images for eq.
+    1's rotation centre; the second run-out harmonic and the axes' errors at the probe are
+    the same at both and move that mean): w0 −= R Δ̄ / λ (eq. 8)."""
     names = list(cal.parameter_names)
     if not cal.covariance or not {"length", "tau"} <= set(names) or len(location.pixels) != 4:
-        return cal, ext, ""  # nothing to re-anchor against
+        return cal, ext, camera, ""  # nothing to re-anchor against
     probe = RobotFrameProbe(x=info.x, y=info.y, dx=session.settings.probe_dx, theta0=info.theta0)
     poses = probe.poses()
     xs, ys, ts = (np.array([getattr(p, k) for p in poses]) for k in ("x", "y", "theta"))
@@ -1109,6 +1118,11 @@ def _reanchored_tool(
     plain = np.asarray(tool_tip_position(xs, ys, ts, kin), float).reshape(4, 2)
     displacement = ext.tool_tip(xs, ys, ts) - plain
     t = probe_tool_vector(location, displacement)
+    centre = displacement[:2].mean(axis=0)  # (Θ0, Θ0 + π) at X: locate_robot_frame's centre
+    # `camera` is `location`'s (``_locate_self_frame``): its origin moves with the model
+    camera = CameraParameters(
+        camera.scale, camera.zeta, *origin_with_displacement(location, displacement)
+    )
     length = float(np.hypot(*t))
     tau = float(math.atan2(t[1], t[0]) - info.theta0 + cal.gamma)
     tau = cal.tau + math.remainder(tau - cal.tau, 2 * math.pi)
@@ -1131,6 +1145,8 @@ def _reanchored_tool(
     )  # fmt: skip
     note = (
         f"; L, tau re-anchored on the frame's probe: {cal.length * 1e6:.3f} -> "
-        f"{length * 1e6:.3f} um, {math.degrees(cal.tau):.3f} -> {math.degrees(tau):.3f} deg"
+        f"{length * 1e6:.3f} um, {math.degrees(cal.tau):.3f} -> {math.degrees(tau):.3f} deg; "
+        f"frame origin moved by the model's displacement at the probe "
+        f"({centre[0] * 1e6:+.3f}, {centre[1] * 1e6:+.3f}) um"
     )
-    return out, ext.with_base(length=length, tau=tau), note
+    return out, ext.with_base(length=length, tau=tau), camera, note
