@@ -25,8 +25,8 @@ classical calibration runs (EXTENDED_MEASUREMENTS on 12 squares, one Θ each: th
 cannot separate the rotary harmonics), its extended model selected on its measurements;
 then the same test points are validated again: the classical model through its extended
 model, the self model with the extended model's robot-frame terms, its γ combined with that
-model's and L, τ re-anchored on its frame probe's Θ = 0 / π images
-(session_runs._validation_model, _reanchored_tool). predicted_over_measured: per
+model's, L, τ re-anchored on its frame probe's Θ = 0 / π images and the frame origin moved
+by the model's displacement there (session_runs._validation_model, _reanchored_tool). predicted_over_measured: per
 model, the mean over the test points of the predicted radial σ (Iso9283Point
 .predicted_sigma_m: the self model's measured through its located frame, with that frame's
 own errors; plus the centroid noise the measurement adds, CENTROID_SIGMA_PX) over
