@@ -26,10 +26,10 @@ cannot separate the rotary harmonics), its extended model selected on its measur
 then the same test points are validated again: the classical model through its extended
 model, the self model with the extended model's robot-frame terms, its γ combined with that
 model's, L, τ re-anchored on its frame probe's Θ = 0 / π images and the frame origin moved
-by the model's displacement there (session_runs._validation_model, _reanchored_tool). predicted_over_measured: per
-model, the mean over the test points of the predicted radial σ (Iso9283Point
-.predicted_sigma_m: the self model's measured through its located frame, with that frame's
-own errors; plus the centroid noise the measurement adds, CENTROID_SIGMA_PX) over
+by the model's displacement there (session_runs._validation_model, _reanchored_tool).
+predicted_over_measured: per model, the mean over the test points of the predicted radial
+σ (Iso9283Point.predicted_sigma_m: the self model's measured through its located frame,
+with that frame's own errors; plus the centroid noise the measurement adds, CENTROID_SIGMA_PX) over
 the measured RMS distance attained − target over every cycle. `RP_difference_se_um`: the
 standard error of compensated − plain RP (bootstrap over the cycles,
 ``iso9283.rp_max_standard_error``; RP of 30 cycles is itself ±7 %), and

@@ -94,14 +94,15 @@ def _moves(client) -> list:
     return out
 
 
-def _difference_covariance(re, base: dict, after, n_cold: int) -> np.ndarray:
-    """Predicted covariance [px²] of one restored MoveToolTip error minus the mean of
-    `n_cold` cold ones at the same target: the re-anchor's δ covariance as an image shift at
-    Θ = 0 (its theta_start) plus one centroid measurement's (repeatability through J_q, the
-    centroid σ: the noise model the re-anchor's covariance assumes) times 1 + 1/n_cold."""
+def _difference_covariance(re, base: dict, after, n_cold: int, n_after: int = 1) -> np.ndarray:
+    """Predicted covariance [px²] of the mean of `n_after` restored MoveToolTip errors minus
+    the mean of `n_cold` cold ones at the same target: the re-anchor's δ covariance as an
+    image shift at Θ = 0 (its theta_start; common to every restored move, so it does not
+    average out) plus one centroid measurement's (repeatability through J_q, the centroid σ:
+    the noise model the re-anchor's covariance assumes) times 1/n_after + 1/n_cold."""
     shift = shift_covariance_px2(np.reshape(re.covariance, (4, 4)), 0.0, base)
     meas = measurement_covariance_px2(after.x, after.y, 0.0, base, REANCHOR_NOISE)
-    return shift + (1.0 + 1.0 / n_cold) * meas
+    return shift + (1.0 / n_after + 1.0 / n_cold) * meas
 
 
 def image_error(result) -> np.ndarray:
@@ -147,15 +148,19 @@ def test_reanchor_after_a_1_kelvin_warm_up_restores_move_tool_tip(sim):
     afters = _moves(client)
     after = afters[-1]
     assert all(a.drift_compensated for a in afters)
-    # Each restored error against the cold mean, whitened by its predicted covariance
+    # The mean restored error against the cold mean, whitened by its predicted covariance
     # (`_difference_covariance`): the re-anchor's own error at Θ = 0 plus the measurement
-    # noise of the move and of the cold mean; the cold model's own error cancels.
+    # noise of the moves and of the cold mean; the cold model's own error cancels. Its
+    # squared norm is χ²₂ when the prediction is right: 13.8 is its 0.999 quantile. (The
+    # RMS of the six whitened single errors, used before, counted the re-anchor's error,
+    # common to all six, as if it averaged out: a 2.8 σ draw of it failed a clean clone.)
     base = {n: getattr(cal, n) for n in ("gamma", "length", "tau", "scale", "zeta", "u0", "v0")}
-    cov = _difference_covariance(re, base, after, len(colds))
+    cov = _difference_covariance(re, base, after, len(colds), len(afters))
     diffs = np.array([image_error(a) - cold_mean for a in afters])
-    whitened_rms = math.sqrt(np.mean([d @ np.linalg.solve(cov, d) for d in diffs]) / 2)
-    back = np.hypot(*diffs.mean(axis=0)) * scale
-    assert whitened_rms <= 1.0, (whitened_rms, diffs, cov)
+    mean = diffs.mean(axis=0)
+    chi2 = float(mean @ np.linalg.solve(cov, mean))
+    back = np.hypot(*mean) * scale
+    assert chi2 <= 13.8, (chi2, diffs, cov)
     assert back < drifted / 3
 
     # the history topic and the services apply the model
