@@ -193,7 +193,13 @@ def test_ctrl_c_cancels_cleanly_and_keeps_the_samples(tmp_path):
     cmd = _self_calib("--sim", "--poses", "72", "--time-scale", "4", "--workdir", str(tmp_path))
     log = (tmp_path / "out.txt").open("w")
     err = (tmp_path / "err.txt").open("w")
-    proc = subprocess.Popen(cmd, stdout=log, stderr=err, text=True)
+
+    # SIGINT as a terminal's Ctrl-C delivers it: a shell that started this suite in the
+    # background (`cmd &` without job control) left SIGINT ignored, and a child inherits that.
+    def default_sigint() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    proc = subprocess.Popen(cmd, stdout=log, stderr=err, text=True, preexec_fn=default_sigint)
     try:
         deadline = time.monotonic() + 300
         while (
