@@ -29,8 +29,9 @@ model's, L, τ re-anchored on its frame probe's Θ = 0 / π images and the frame
 by the model's displacement there (session_runs._validation_model, _reanchored_tool).
 predicted_over_measured: per model, the mean over the test points of the predicted radial
 σ (Iso9283Point.predicted_sigma_m: the self model's measured through its located frame,
-with that frame's own errors; plus the centroid noise the measurement adds, CENTROID_SIGMA_PX) over
-the measured RMS distance attained − target over every cycle. `RP_difference_se_um`: the
+with that frame's own errors; plus the centroid noise the measurement adds: the Validate
+result's centroid_sigma_px, which the node measures at rest, `noise_frames`) over the
+measured RMS distance attained − target over every cycle. `RP_difference_se_um`: the
 standard error of compensated − plain RP (bootstrap over the cycles,
 ``iso9283.rp_max_standard_error``; RP of 30 cycles is itself ±7 %), and
 `RP_no_worse_within_2_se` the issue's "RP no worse than plain" read at that precision.
@@ -67,9 +68,6 @@ from pathlib import Path
 from xyt_calibration.demo import DemoConfig, run_demo, summary_lines
 
 ERROR_TERMS_TOPIC = "/xyt/sim/ground_truth/errors"
-#: centroid noise of one measurement [px] (sim_camera's image noise, as in
-#: benchmarks/extended_model.py): the measured error has it, the tool tip's σ does not
-CENTROID_SIGMA_PX = 0.1
 #: calibration_node's error_model before each step (issue 11's compensated validations)
 ERROR_MODEL_BEFORE = {"classical-extended": "extended"}
 #: measurements of the extended model's classical calibration (12 squares, one Θ each)
@@ -340,7 +338,9 @@ def compensated_figures(steps: dict, out: dict) -> None:
         ratio = math.nan
         if ok:
             per_unit = 1.0 if step.result.frame == "robot" else lam
-            noise = CENTROID_SIGMA_PX * lam  # [m] per image axis
+            # the measured error has the centroid's noise, the tool tip's σ does not
+            noise = step.result.centroid_sigma_px * lam  # [m] per image axis (measured)
+            out["compensated"][model]["centroid_sigma_px"] = step.result.centroid_sigma_px
             predicted = [
                 math.sqrt(p.predicted_sigma_m**2 + 2 * noise**2) for p in step.result.points
             ]
@@ -351,7 +351,8 @@ def compensated_figures(steps: dict, out: dict) -> None:
                 f"{out['compensated'][model].get('RP_difference_se_um', math.nan):.3f} um); "
                 "predicted sigma per point "
                 + ", ".join(f"{p.predicted_sigma_m * 1e6:.3f}" for p in step.result.points)
-                + f" um; predicted/measured {ratio:.2f}; nearest identification pose "
+                + f" um; centroid noise {step.result.centroid_sigma_px:.4f} px (measured); "
+                f"predicted/measured {ratio:.2f}; nearest identification pose "
                 f"{out['test_point_distance_um'][model]:.1f} um"
             )
         else:

@@ -338,6 +338,10 @@ def test_iso9283_validation(sim, model):
     assert (Path(result.report_path) / f"iso9283-{model}.png").is_file()
     # issue 11: the predicted σ beside AP / RP (parameters + repeatability; ideal bench)
     assert all(0 < p.predicted_sigma_m < 1e-6 for p in result.points), result.points
+    # the centroid's noise measured at rest (noise_frames 10): sim_camera's photon and read
+    # noise through find_sphere give a few 1e-3 px; a floor that moved between its frames
+    # would read the stage's repeatability, ~0.1 px, and an assumed one 0.1 px
+    assert 3e-4 < result.centroid_sigma_px < 0.02, result.centroid_sigma_px
     sim.results[f"validate-{model}"] = result
 
 

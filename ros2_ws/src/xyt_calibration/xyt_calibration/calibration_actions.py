@@ -309,6 +309,7 @@ class CalibrationActions:
             sigma = summary.predicted_sigma_m[i] if summary.predicted_sigma_m else math.nan
             result.points.append(_iso_point(p, summary.to_m, sigma))
         result.ap_max_m, result.rp_max_m = summary.ap_max_m, summary.rp_max_m
+        result.centroid_sigma_px = float(summary.centroid_sigma_px)
         if out.drift is not None:  # settings.validation_drift: one more drift observation
             self.outputs.publish_drift(out.drift)
         result.dataset_path, result.report_path = out.dataset_path, out.report_path

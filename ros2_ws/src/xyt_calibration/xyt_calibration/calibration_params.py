@@ -107,6 +107,19 @@ PARAMETERS: dict[str, tuple[Any, str, float | None]] = {
         0.0,
     ),
     "repeatability_rotary": (2e-6, "[rad] the same of Theta", 0.0),
+    "noise_frames": (
+        10,
+        "centroids a Validate measures at rest at its first test point (one move, these frames "
+        "of bench time): the sigma of one measurement, in the predicted sigma and the result; "
+        "0 = assume centroid_sigma",
+        0,
+    ),
+    "centroid_sigma": (
+        0.1,
+        "[px] sigma of one centroid measurement assumed when noise_frames is 0 (a bench "
+        "camera's typical figure)",
+        0.0,
+    ),
 }
 #: the data folders are fixed at start: a request cannot move the roots
 PATH_PARAMS = ("store_dir", "data_dir", "report_dir")
@@ -135,6 +148,8 @@ def check_parameters(values: dict[str, Any]) -> list[str]:
         value = values.get(name)
         if isinstance(value, (int, float)) and not isinstance(value, bool) and value > maximum:
             problems.append(f"parameter '{name}' must be <= {maximum:g}, got {value!r}")
+    if values.get("noise_frames") == 1:  # one frame has no scatter
+        problems.append("parameter 'noise_frames' must be 0 (assume centroid_sigma) or >= 2, got 1")
     return [bounded(p) for p in problems]
 
 

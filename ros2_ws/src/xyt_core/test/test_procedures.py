@@ -30,6 +30,7 @@ from xyt_core.procedures import (
     collect_validation,
     jacobian_from_increments,
     locate_frame,
+    measure_noise_floor,
 )
 from xyt_core.sequences import (
     RobotFrameProbe,
@@ -405,3 +406,25 @@ def test_frames_per_pose_of_the_iterative_servo_count_the_reseat():
     )  # fmt: skip
     assert got.frames == [i + 1 for i in got.iterations]
     assert sum(got.frames) == rig.frames
+
+
+# -- the centroid's noise, measured at rest --------------------------------------------------
+
+
+def test_noise_floor_measures_the_cameras_noise_not_the_stages_repeatability():
+    # the stage's end-of-move scatter (0.5 um ~ 0.5 px) is 10x the camera's: a floor that
+    # moved between frames would read ~0.5 px
+    rig = FakeRig(seed=11, position_sigma=0.5e-6, centroid_sigma=0.05)
+    floor = measure_noise_floor(rig, 300e-6, 210e-6, 0.0, frames=200)
+    assert rig.moves == 1 and rig.frames == 200 and len(floor.pixels) == 200
+    # successive differences of 200 frames: SE ~ sqrt(3 / 1600) = 4.3 %
+    assert floor.sigma_px == pytest.approx(0.05, rel=0.15)
+
+
+def test_noise_floor_is_cancellable_and_says_where_the_sphere_was_lost():
+    rig = FakeRig(seed=12)
+    rig.cancel_after = 1  # cancelled once the first move is made
+    with pytest.raises(Cancelled):
+        measure_noise_floor(rig, 300e-6, 210e-6, 0.0, frames=5)
+    with pytest.raises(SphereLost, match="centroid noise"):
+        measure_noise_floor(FakeRig(seed=13), 5e-3, 5e-3, 0.0, frames=5)  # out of view

@@ -33,6 +33,7 @@ from xyt_core.identification import identify_classical
 from xyt_core.kinematics import joints_for_image_point, robot_to_image, tool_tip_position
 from xyt_core.uncertainty import (
     Repeatability,
+    centroid_noise_sigma,
     classical_covariance_with_scale,
     extended_image_covariance,
     image_point_covariance,
@@ -258,3 +259,20 @@ def test_validation_helper_agrees_with_the_plain_model_on_a_perfect_bench():
     s, _ = validate(sim, lambda w, t: joints_for_image_point(w, t, kin, cam), targets, thetas,
                     CAMERA.scale_m_per_px, cycles=2)  # fmt: skip
     assert s.ap_max < 1e-9 and math.isfinite(s.rp_max)
+
+
+def test_centroid_noise_sigma_matches_its_truth_and_ignores_a_slow_drift():
+    rng = np.random.default_rng(5)
+    sigmas = [centroid_noise_sigma(rng.normal(0.0, 0.02, (10, 2))) for _ in range(2000)]
+    # the docstring's relative standard error at n = 10: sqrt(3 / 80) = 19 %
+    assert np.mean(sigmas) == pytest.approx(0.02, rel=0.03)
+    assert np.std(sigmas) / 0.02 == pytest.approx(math.sqrt(3 / 80), rel=0.15)
+    # a 0.5 px drift over 50 frames (0.01 px per frame): the sample standard deviation reads
+    # 0.14 px, successive differences 0.021 px (+6 %, their SE 9 %)
+    w = rng.normal(0.0, 0.02, (50, 2)) + np.linspace(0.0, 0.5, 50)[:, None]
+    assert float(np.std(w[:, 0])) > 0.1
+    assert centroid_noise_sigma(w) == pytest.approx(0.02, rel=0.3)
+    with pytest.raises(ValueError, match=">= 2 finite"):
+        centroid_noise_sigma([[1.0, 2.0]])
+    with pytest.raises(ValueError, match=">= 2 finite"):
+        centroid_noise_sigma([[1.0, 2.0], [math.nan, 2.0]])

@@ -42,12 +42,14 @@ from xyt_core.servo import (
     ServoFailed,
     correct_servo_residuals,
 )
+from xyt_core.uncertainty import centroid_noise_sigma
 
 __all__ = [
     "Cancelled",
     "CentroidSample",
     "Joints",
     "MoveFailed",
+    "NoiseFloor",
     "PendingSample",
     "ProcedureError",
     "Recorder",
@@ -61,6 +63,7 @@ __all__ = [
     "collect_validation",
     "jacobian_from_increments",
     "locate_frame",
+    "measure_noise_floor",
     "pipelined",
     "UnidirectionalRig",
     "zeta_from_jacobian",
@@ -763,6 +766,37 @@ def locate_frame(
         recorder.record(pose.pose, 0, joints, centroid)
         pixels.append((centroid.u, centroid.v))
     return locate_robot_frame(probe, np.array(pixels), gamma, scale, zeta)
+
+
+# -- the centroid's noise, measured at rest ----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class NoiseFloor:
+    """`frames` centroid measurements at rest at one pose and the σ of one of them [px] per
+    image axis (``uncertainty.centroid_noise_sigma``): what a measured position's error has
+    beyond the tool tip's."""
+
+    pixels: tuple[tuple[float, float], ...]
+    sigma_px: float
+    joints: Joints
+
+
+def measure_noise_floor(rig: Rig, x: float, y: float, theta: float, frames: int) -> NoiseFloor:
+    """Move to (x, y, θ) and measure the centroid `frames` times without moving (each
+    measurement a new frame): the camera and vision's noise, not the stage's repeatability.
+    Costs one move and `frames` frames of bench time."""
+    rig.move(x, y, theta)
+    pixels = []
+    joints = None
+    for k in range(int(frames)):
+        _check_cancel(rig)
+        centroid, joints = measure_found(
+            rig, f"measuring the centroid noise at rest (frame {k + 1} of {frames})"
+        )
+        pixels.append((float(centroid.u), float(centroid.v)))
+    assert joints is not None, "measure_noise_floor needs frames >= 1"
+    return NoiseFloor(tuple(pixels), centroid_noise_sigma(pixels), joints)
 
 
 # -- ISO 9283 validation (IV-B) ---------------------------------------------------------------

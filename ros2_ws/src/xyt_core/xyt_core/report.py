@@ -143,6 +143,9 @@ class ValidationSummary:
     predicted_sigma_m: tuple[float, ...] = ()
     #: how the model was compensated ("" = the plain model), e.g. the extended terms used
     compensated: str = ""
+    #: [px] σ of one centroid measurement per image axis (measured at rest or assumed; NaN
+    #: unknown): the measured errors have it beyond the predicted σ of the tool tip
+    centroid_sigma_px: float = math.nan
 
     def to_m(self, value: float) -> float:
         """A length in the frame's unit, in metres."""
@@ -317,6 +320,11 @@ class RunReport:
             body += (
                 "\n\nPredicted σ: radial 1σ of the tool tip at each point from the parameter "
                 "covariance and the positioning repeatability (not the centroid noise)."
+            )
+        if math.isfinite(result.centroid_sigma_px):
+            body += (
+                f" A measured position adds the centroid's noise: {result.centroid_sigma_px:.4f} "
+                f"px per image axis, {result.centroid_sigma_px * result.scale * 1e9:.1f} nm."
             )
         body += (
             f"\n\nLargest over the points: **AP = {result.ap_max_m * 1e6:.3f} µm, "

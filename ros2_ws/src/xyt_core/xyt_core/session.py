@@ -482,6 +482,8 @@ class SessionSettings:
     repeatability_linear: float = 0.1e-6  # [m] 1σ end-of-move scatter of X, Y
     repeatability_rotary: float = 2e-6  # [rad] of Θ
     validation_drift: bool = False  # a classical Validate feeds the drift model (issue 11)
+    noise_frames: int = 10  # frames at rest measuring a validation's centroid σ (0: assume)
+    centroid_sigma: float = 0.1  # [px] the centroid σ assumed when noise_frames is 0
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> SessionSettings:

@@ -27,7 +27,6 @@ from xyt_core.calibration_store import Calibration
 from xyt_core.dataset import Dataset
 from xyt_core.design import Design, DesignError, design_classical, design_self_calibration
 from xyt_core.drift import (
-    REANCHOR_NOISE,
     DriftError,
     DriftObservation,
     length_and_sigma,
@@ -62,6 +61,7 @@ from xyt_core.procedures import (
     collect_validation,
     jacobian_from_increments,
     locate_frame,
+    measure_noise_floor,
     validation_joints,
     zeta_from_jacobian,
     zeta_sigma_from_increments,
@@ -108,6 +108,7 @@ from xyt_core.synthetic import (
     SELF_CALIBRATION_STEP_RAD,
 )
 from xyt_core.uncertainty import (
+    NOISE_FRAMES_MIN,
     LocatedFrame,
     Repeatability,
     combine_estimate,
@@ -845,18 +846,20 @@ def run_validate(session: CalibrationSession, req: ValidateRequest) -> Validatio
     limits = session.limits()
     extended, compensated, cal = _validation_model(session, cal)
     try:
-        validation_joints(plan, kinematics_of(cal), camera_of(cal) if model == "classical"
-                          else None, limits, extended)  # fmt: skip
+        first = validation_joints(plan, kinematics_of(cal), camera_of(cal) if model == "classical"
+                                  else None, limits, extended)[0]  # fmt: skip
     except Unreachable as exc:
         raise ProcedureError(str(exc)) from exc
     recorder = session.open_dataset({"model": model, "frame": plan.frame, "cycles": plan.cycles})
     report = session.report(f"validate-{model}")
+    centroid_sigma, noise_note = _centroid_noise(session, first, plan.theta)
+    report.add_note("noise", "Centroid noise of one measurement", noise_note, order=1)
     # The plan approaches every point from the same side itself; the probe poses of the
     # robot frame location go through the unidirectional rig.
     frame = None
     if model == "self":
         camera, frame, location = _locate_self_frame(
-            session, cal, scale, report, store=not compensated
+            session, cal, scale, report, centroid_sigma, store=not compensated
         )
         if compensated and extended is not None:
             cal, extended, camera, note = _reanchored_tool(
@@ -882,8 +885,9 @@ def run_validate(session: CalibrationSession, req: ValidateRequest) -> Validatio
         cal, plan.frame, got.joints, plan.theta, scale, session.settings, frame
     )
     summary = ValidationSummary(
-        model, plan.frame, iso, scale, session.dataset_path, predicted, compensated
-    )
+        model, plan.frame, iso, scale, session.dataset_path, predicted, compensated,
+        centroid_sigma,
+    )  # fmt: skip
     session.events.validated(iso.points, plan.frame, camera)
     report.add_dataset(session.dataset_path)
     report.add_validation(summary)
@@ -899,6 +903,25 @@ def run_validate(session: CalibrationSession, req: ValidateRequest) -> Validatio
     )
     return ValidationOutcome(
         summary, plan.frame, plan.cycles, session.dataset_path, str(report.path), message, drift
+    )
+
+
+def _centroid_noise(
+    session: CalibrationSession, joints: tuple[float, float], theta: float
+) -> tuple[float, str]:
+    """σ [px] of one centroid measurement for a validation's prediction, and how it was had:
+    measured at rest at the first test point's joints (settings.noise_frames,
+    ``procedures.measure_noise_floor``), or settings.centroid_sigma assumed."""
+    s = session.settings
+    if s.noise_frames < NOISE_FRAMES_MIN:
+        return float(s.centroid_sigma), (
+            f"assumed σ = {s.centroid_sigma:.4f} px per image axis (noise_frames 0)."
+        )
+    floor = measure_noise_floor(session.rig, joints[0], joints[1], theta, s.noise_frames)
+    return floor.sigma_px, (
+        f"σ = {floor.sigma_px:.4f} px per image axis, measured from {len(floor.pixels)} "
+        f"centroids at rest at the first test point's joints (successive differences); the "
+        "measured errors have it beyond the tool tip's predicted σ."
     )
 
 
@@ -1025,12 +1048,13 @@ def _locate_self_frame(
     cal: Calibration,
     scale: float,
     report: RunReport,
+    centroid_sigma: float,
     store: bool = True,
 ) -> tuple[CameraParameters, LocatedFrame, RobotFrameLocation]:
     """Robot frame of the self model in the image from the 0 / 180 deg rotation centre, how
     it was located (for its uncertainty) and the location itself (its probe images).
-    `store`: keep it as the self model's frame (and the active one's when the self model
-    is active)."""
+    `centroid_sigma`: [px] of one probe image's centroid (``_centroid_noise``). `store`:
+    keep it as the self model's frame (and the active one's when the self model is active)."""
     s, state = session.settings, session.state
     notes = CalibrationNotes.of(cal)
     if notes.fixed_point_m is not None:
@@ -1064,7 +1088,6 @@ def _locate_self_frame(
         f"origin u0 = {frame.u0:.3f} px, v0 = {frame.v0:.3f} px; λ = {scale * 1e6:.5f} µm/px.",
         order=2,
     )
-    centroid_sigma = REANCHOR_NOISE.centroid_sigma_px
     if zeta is None:  # from the probe's X move: two centres of two images each
         zeta_sigma = centroid_sigma * scale / abs(probe.dx)
     lam_sigma = _scale_sigma_of(cal, scale)

@@ -20,6 +20,9 @@ contributes (``LocatedFrame``): the origin's noise (centroid and end-of-move sca
 the two probe images), λ's and ζ's σ about the rotation centre, and γ enters through
 p − p_c (the frame is located with the same γ), not through p alone.
 
+``centroid_noise_sigma``: the σ of one centroid measurement, from measurements at rest
+(the noise the measured errors add to the tool tip's; validations measure it, not assume it).
+
 ``combine_estimate``: an identified parameter combined with an independent estimate of it
 (inverse-variance weights), its covariance with the others updated accordingly.
 
@@ -62,8 +65,10 @@ from xyt_core.kinematics import (
 
 __all__ = [
     "LocatedFrame",
+    "NOISE_FRAMES_MIN",
     "Repeatability",
     "ToolTipPrediction",
+    "centroid_noise_sigma",
     "classical_covariance_with_scale",
     "combine_estimate",
     "extended_image_covariance",
@@ -344,6 +349,25 @@ def extended_tool_tip_covariance(
     if drift_covariance_m2 is not None:
         out = out + np.asarray(drift_covariance_m2, float)
     return out
+
+
+#: fewest measurements ``centroid_noise_sigma`` accepts (one difference)
+NOISE_FRAMES_MIN = 2
+
+
+def centroid_noise_sigma(pixels: ArrayLike) -> float:
+    """σ [px] of one centroid measurement per image axis from n ≥ 2 measurements at rest
+    (n, 2): successive differences (von Neumann), σ² = Σ_k |w_k+1 − w_k|² / (4 (n − 1)),
+    so that a slow drift of the image during them is not taken for noise. Its relative
+    standard error, both axes pooled, is about √(3 / (8 n)): ±19 % at n = 10.
+    """
+    w = np.asarray(pixels, float).reshape(-1, 2)
+    if len(w) < NOISE_FRAMES_MIN or not np.all(np.isfinite(w)):
+        raise ValueError(
+            f"centroid noise needs >= {NOISE_FRAMES_MIN} finite measurements, got {len(w)}"
+        )
+    d = np.diff(w, axis=0)
+    return float(math.sqrt(float(np.sum(d**2)) / (4.0 * (len(w) - 1))))
 
 
 def radial_sigma(covariance: np.ndarray) -> np.ndarray:
