@@ -14,6 +14,9 @@ Human lines first; the last line is one JSON object.
 
 With --noise-seeds K each budget seed is run K times with fresh repeatability and centroid
 noise, and the mean RP difference (compensated − plain) is printed with its standard error.
+--centroid-sigma PX sets SimRig's centroid noise (default 0.1 px, a bench camera's; the
+graph's sim_camera with vision_node gives ~0.003 px). Validate measures it at rest and
+predicted/measured adds what it measured (ValidationSummary.centroid_sigma_px).
 """
 
 from __future__ import annotations
@@ -53,8 +56,9 @@ from xyt_core.session_runs import (  # noqa: E402
 
 
 def predicted_over_measured(summary) -> float:
-    """Mean predicted σ (plus the measurement's centroid noise) over the measured RMS error."""
-    noise = CENTROID_SIGMA_PX * summary.scale
+    """Mean predicted σ (plus the centroid noise Validate measured) over the measured RMS
+    error."""
+    noise = summary.centroid_sigma_px * summary.scale
     predicted = np.mean([math.hypot(p, math.sqrt(2) * noise) for p in summary.predicted_sigma_m])
     err2 = np.concatenate([((p.attained - p.commanded) ** 2).sum(-1) for p in summary.iso.points])
     per_unit = 1.0 if summary.frame == "robot" else summary.scale
@@ -62,11 +66,17 @@ def predicted_over_measured(summary) -> float:
 
 
 def run_seed(
-    seed: int, full: bool, workdir: Path, noise_seed: int | None = None
+    seed: int,
+    full: bool,
+    workdir: Path,
+    noise_seed: int | None = None,
+    centroid_sigma_px: float = CENTROID_SIGMA_PX,
 ) -> dict[str, dict[str, float]]:
     """The protocol on budget seed `seed`; `noise_seed` (default 100 + seed) draws the
-    repeatability and centroid noise."""
-    rig = SimRig(bench(seed, noise_seed=100 + seed if noise_seed is None else noise_seed))
+    repeatability and centroid noise (σ `centroid_sigma_px` per image axis)."""
+    sim = bench(seed, noise_seed=100 + seed if noise_seed is None else noise_seed)
+    sim.centroid_sigma_px = centroid_sigma_px
+    rig = SimRig(sim)
     state = CalibrationState(
         CalibrationStore(workdir / "store"), conditions=lambda: (rig.t, math.nan)
     )
@@ -100,7 +110,7 @@ def run_seed(
     return out
 
 
-def noise_study(seeds: list[int], full: bool, draws: int) -> int:
+def noise_study(seeds: list[int], full: bool, draws: int, centroid_sigma_px: float) -> int:
     """RP compensated − plain over `draws` noise draws per budget seed: is a difference of
     one run (RP of 30 cycles is ±7 %) a bias of the compensation or the draw?"""
     study: dict[str, dict[str, float]] = {}
@@ -108,7 +118,7 @@ def noise_study(seeds: list[int], full: bool, draws: int) -> int:
         runs = []
         for k in range(draws):
             with tempfile.TemporaryDirectory(prefix="xyt-self-comp-") as tmp:
-                runs.append(run_seed(seed, full, Path(tmp), noise_seed=1000 * seed + k))
+                runs.append(run_seed(seed, full, Path(tmp), 1000 * seed + k, centroid_sigma_px))
         for model in ("self", "classical"):
             d = np.array([r[f"compensated.{model}"]["RP_um"] - r[f"plain.{model}"]["RP_um"]
                           for r in runs])  # fmt: skip
@@ -145,13 +155,19 @@ def main(argv: list[str] | None = None) -> int:
         "--noise-seeds", type=int, default=0, metavar="K",
         help="instead: K noise draws per budget seed, and the mean RP difference with its SE",
     )  # fmt: skip
+    parser.add_argument(
+        "--centroid-sigma", type=float, default=CENTROID_SIGMA_PX, metavar="PX",
+        help="SimRig's centroid noise per image axis [px]",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     if args.noise_seeds:
-        return noise_study(args.seeds, args.full, args.noise_seeds)
+        return noise_study(args.seeds, args.full, args.noise_seeds, args.centroid_sigma)
     results = {}
     for seed in args.seeds:
         with tempfile.TemporaryDirectory(prefix="xyt-self-comp-") as tmp:
-            results[seed] = got = run_seed(seed, args.full, Path(tmp))
+            results[seed] = got = run_seed(
+                seed, args.full, Path(tmp), centroid_sigma_px=args.centroid_sigma
+            )
         for key, v in got.items():
             print(
                 f"seed {seed} {key:<22} AP {v['AP_um']:.3f} um  RP {v['RP_um']:.3f} um  "

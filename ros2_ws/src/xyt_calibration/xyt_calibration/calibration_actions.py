@@ -407,7 +407,7 @@ class CalibrationActions:
             outcome = identify_dataset(
                 request, self.roots, self.state, self.runner, timeout=self.p["identify_timeout"],
                 cancelled=lambda: goal_handle.is_cancel_requested, progress=progress,
-                error_model=self.p["error_model"],
+                error_model=self.p["error_model"], repeatability=repeatability(self.p),
             )  # fmt: skip
         except Cancelled as exc:
             return self._end(goal_handle, result, "cancel", str(exc))

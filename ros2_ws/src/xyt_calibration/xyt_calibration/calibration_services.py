@@ -103,7 +103,7 @@ class CalibrationServices:
         outcome = identify_dataset(
             req, self.roots, self.state, self.runner,
             timeout=self.p["identify_timeout"], max_rows=MAX_SERVICE_ROWS,
-            error_model=self.p["error_model"],
+            error_model=self.p["error_model"], repeatability=repeatability(self.p),
         )  # fmt: skip
         response.success, response.message = outcome.success, outcome.message
         response.calibration = self.outputs.calibration_msg(outcome.calibration)

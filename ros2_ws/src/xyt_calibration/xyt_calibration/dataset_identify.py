@@ -22,7 +22,8 @@ from xyt_core.identification import identify_classical, identify_self_calibratio
 from xyt_core.procedures import Cancelled, ProcedureError
 from xyt_core.servo import servoed_joints
 from xyt_core.session import MODEL_METHODS, CalibrationState, IdentificationRunner
-from xyt_core.session_runs import classical_model_for, summary_line
+from xyt_core.session_runs import classical_model_for, dataset_centroid_sigma, summary_line
+from xyt_core.uncertainty import Repeatability
 
 #: largest session bag `Identify` reads (all its files together) [bytes]
 MAX_BAG_BYTES = 1 << 30
@@ -102,9 +103,9 @@ def _identify(
     state: CalibrationState,
     run: Callable[..., Any],
     max_rows: int | None,
-) -> tuple[Any, float, list[str], list[np.ndarray]]:
-    """(identification, lambda or 0, notes, measurements identified: x, y, theta, u, v) of
-    the dataset or bag at `path`."""
+) -> tuple[Any, float, list[str], list[np.ndarray], dict[str, str]]:
+    """(identification, lambda or 0, notes, measurements identified: x, y, theta, u, v, the
+    dataset's header metadata) of the dataset or bag at `path`."""
     notes: list[str] = []
     if path.is_dir() or path.suffix in (".mcap", ".db3"):
         from xyt_bags.bag_dataset import read_session, reidentify_from_bag
@@ -121,19 +122,19 @@ def _identify(
         )
         scale = req.scale or session.dataset.scale_m_per_px or 0.0
         used = _identified(session.dataset, req.method)  # reidentify_from_bag's rows
-        return ident, scale, notes, used
+        return ident, scale, notes, used, dict(session.dataset.metadata)
     data, notes = rows_for_method(read_dataset(path), req.method)
     _too_many(len(data.x), max_rows)
     scale = req.scale or data.scale_m_per_px or state.scale()
     if req.method == "self":
         xs, ys, _ = servoed_joints(data.x, data.y, data.u, data.v, data.metadata)
         ident = run(identify_self_calibration, xs, ys, data.theta, seed=req.seed)
-        return ident, scale, notes, _arrays(data)
+        return ident, scale, notes, _arrays(data), dict(data.metadata)
     if not scale or not math.isfinite(scale):
         raise ProcedureError("lambda unknown: give scale or a dataset that has it")
     ident = run(identify_classical, data.x, data.y, data.theta, data.u, data.v, scale,
                 seed=req.seed)  # fmt: skip
-    return ident, scale, notes, _arrays(data)
+    return ident, scale, notes, _arrays(data), dict(data.metadata)
 
 
 def _arrays(data: Any) -> list[np.ndarray]:
@@ -157,14 +158,16 @@ def identify_dataset(
     progress: Callable[[int, float], None] | None = None,
     max_rows: int | None = None,
     error_model: str = "plain",
+    repeatability: Repeatability | None = None,
 ) -> IdentifyOutcome:
     """Identify `req`'s dataset; a refusal is an outcome naming the reason; Cancelled on cancel.
 
     Every value is checked (finite, L > 0, lambda > 0, ...) before anything is stored or
     applied; a result the data do not determine is reported, never made active. A classical
     identification is finished as ClassicalCalibrate's (``session_runs.classical_model_for``):
-    λ's σ in the covariance (7 names) when known, and with `error_model` "extended" the
-    extended model selected on the same measurements.
+    λ's σ in the covariance (7 names) when known, with `error_model` "extended" the
+    extended model selected on the same measurements, and the model error when the dataset
+    records its centroid σ (`repeatability`: the node's, for it).
     """
 
     def run(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
@@ -173,7 +176,7 @@ def identify_dataset(
         )
 
     try:
-        return _identify_checked(req, roots, state, run, max_rows, error_model)
+        return _identify_checked(req, roots, state, run, max_rows, error_model, repeatability)
     except Cancelled:
         raise
     except (ProcedureError, DatasetError, DataPathError, CalibrationError, ValueError,
@@ -190,12 +193,15 @@ def _identify_checked(
     run: Callable[..., Any],
     max_rows: int | None,
     error_model: str,
+    repeatability: Repeatability | None,
 ) -> IdentifyOutcome:
     path = _check(req, roots)
-    ident, scale, notes, arrays = _identify(req, path, state, run, max_rows)
+    ident, scale, notes, arrays, metadata = _identify(req, path, state, run, max_rows)
     cal = Calibration.from_identification(ident, scale=scale or math.nan, dataset_path=str(path))
     if req.method == "classical":
-        cal, _model = classical_model_for(state, error_model, cal, arrays)
+        # the model error from the centroid σ the live run measured (none: an older dataset)
+        sigma = dataset_centroid_sigma(metadata)
+        cal, _model = classical_model_for(state, error_model, cal, arrays, sigma, repeatability)
         notes.append(_model_note(cal, error_model))
     state.remember(cal)
     if req.apply and not ident.identifiable:

@@ -196,6 +196,7 @@ class CalibrationState:
         self.latest: dict[str, Calibration] = {}
         self.scale_jacobian: np.ndarray | None = None  # [px/m] from the last scale path
         self.scale_sigma: tuple[float, float] | None = None  # (λ, its σ) [m/px], last scale path
+        self.centroid_sigma = math.nan  # [px] of one centroid, measured by the last scale path
         #: σ [rad] of ζ from scale_jacobian (``procedures.zeta_sigma_from_increments``), NaN
         #: when unknown (a servo's Jacobian)
         self.scale_zeta_sigma: float = math.nan

@@ -18,6 +18,7 @@ bench time (the rig's clock, first move to last frame) and frames (`BenchRecord`
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -108,11 +109,13 @@ from xyt_core.synthetic import (
     SELF_CALIBRATION_STEP_RAD,
 )
 from xyt_core.uncertainty import (
+    MODEL_ERROR_KEY,
     NOISE_FRAMES_MIN,
     LocatedFrame,
     Repeatability,
     combine_estimate,
     located_tool_tip_covariance,
+    model_error_px,
     predict_tool_tip,
     radial_sigma,
     repeatability_covariance,
@@ -131,7 +134,10 @@ __all__ = [
     "SelfRequest",
     "ValidateRequest",
     "ValidationOutcome",
+    "CENTROID_SIGMA_KEY",
     "classical_model_for",
+    "dataset_centroid_sigma",
+    "model_error_note",
     "run_classical",
     "run_scale",
     "run_self",
@@ -193,6 +199,10 @@ def run_scale(session: CalibrationSession, req: ScaleRequest) -> ScaleOutcome:
     recorder = session.open_dataset(
         {"width_m": width, "height_m": height, "repetitions": repetitions}
     )
+    start = path.poses()[0]  # the dataset is open: a failed first move still leaves it
+    centroid_sigma, noise_note = _centroid_noise(session, (start.x, start.y), start.theta)
+    with session.state.lock:  # the session's centroid σ: classical calibrations' model error
+        session.state.centroid_sigma = centroid_sigma
 
     def progress(done: int, total: int, stage: str, **_kw: Any) -> None:
         session.progress(ProgressEvent(stage, done / total, measurements=recorder.count))
@@ -209,6 +219,7 @@ def run_scale(session: CalibrationSession, req: ScaleRequest) -> ScaleOutcome:
         session.state.scale_zeta_sigma = zeta_sigma
     zeta = zeta_from_jacobian(jac)
     report = session.report("scale")
+    report.add_note("noise", "Centroid noise of one measurement", noise_note, order=1)
     report.add_dataset(session.dataset_path)
     report.add_scale(scale, recorder.count, session.dataset_path)
     report.write_summary()
@@ -567,6 +578,10 @@ def run_classical(session: CalibrationSession, req: ClassicalRequest) -> Calibra
                                 **_resume_metadata(plan)}  # fmt: skip
     if design is not None:
         metadata["design"] = f"optimal ({design.notes[0]}, {len(design)} measurements)"
+    with session.state.lock:  # measured at rest by the scale path (model error)
+        centroid_sigma = session.state.centroid_sigma
+    if math.isfinite(centroid_sigma):
+        metadata[CENTROID_SIGMA_KEY] = repr(centroid_sigma)  # for offline identification
     recorder = session.open_dataset(metadata)
     _copy_kept(recorder, plan)
 
@@ -587,8 +602,9 @@ def run_classical(session: CalibrationSession, req: ClassicalRequest) -> Calibra
         seed=int(req.seed),
     )  # fmt: skip
     cal = Calibration.from_identification(ident, dataset_path=session.dataset_path)
-    cal, extended = classical_model(session, cal, arrays)
+    cal, extended = classical_model(session, cal, arrays, centroid_sigma)
     report = session.report("classical")
+    report.add_note("model-error", "Model error (lack of fit)", model_error_note(cal), order=1)
     report.add_dataset(session.dataset_path)
     report.add_calibration(cal, *arrays)
     _note_resumed(report, plan, "measurements")
@@ -739,23 +755,57 @@ def _classical_poses(
 
 
 def classical_model(
-    session: CalibrationSession, cal: Calibration, arrays: list[np.ndarray]
+    session: CalibrationSession,
+    cal: Calibration,
+    arrays: list[np.ndarray],
+    centroid_sigma_px: float = math.nan,
 ) -> tuple[Calibration, ExtendedModel | None]:
-    """`classical_model_for` with the session's state and settings.error_model."""
-    return classical_model_for(session.state, session.settings.error_model, cal, arrays)
+    """`classical_model_for` with the session's state, settings.error_model and
+    repeatability."""
+    s = session.settings
+    rep = Repeatability(s.repeatability_linear, s.repeatability_rotary)
+    return classical_model_for(session.state, s.error_model, cal, arrays, centroid_sigma_px, rep)
 
 
 def classical_model_for(
-    state: CalibrationState, error_model: str, cal: Calibration, arrays: list[np.ndarray]
+    state: CalibrationState,
+    error_model: str,
+    cal: Calibration,
+    arrays: list[np.ndarray],
+    centroid_sigma_px: float = math.nan,
+    repeatability: Repeatability | None = None,
 ) -> tuple[Calibration, ExtendedModel | None]:
     """λ's σ in the classical covariance (``uncertainty.with_scale_uncertainty``) and, with
     `error_model` "extended", the extended model selected on the same measurements
-    (``extended_model.select_model``) in the calibration's extended_model section.
+    (``extended_model.select_model``) in the calibration's extended_model section; with the
+    measurements' centroid σ known, the model error (lack of fit) of the model used
+    (``uncertainty.model_error_px``) in ``extra`` (MODEL_ERROR_KEY), which the predicted
+    covariances add.
 
     `arrays`: the identified measurements x, y [m], theta [rad], u, v [px]. λ's σ is the
     active calibration's (same λ) or the last scale path's; unknown: the 6-name covariance
     stays. The one home of this step for ClassicalCalibrate, Identify and IdentifyDataset.
     """
+    cal, model = _classical_model(state, error_model, cal, arrays)
+    x, y, theta = arrays[:3]
+    rms, n_params = cal.residual_rms_px, 6
+    if model is not None:
+        rms, n_params = model.residual_rms_px, len(model.base) + len(model.coefficients)
+    rep_px = 0.0
+    if repeatability is not None and len(x):
+        tip = repeatability_covariance(x, y, theta, kinematics_of(cal), repeatability)
+        rep_px = math.sqrt(float(np.trace(tip.mean(axis=0))) / 2.0) / cal.scale
+    lack = model_error_px(rms, len(x), n_params, centroid_sigma_px, rep_px)
+    if not math.isfinite(lack):
+        return cal, model
+    extra = {**cal.extra, MODEL_ERROR_KEY: lack, "centroid_sigma_px": float(centroid_sigma_px)}
+    return cal.with_updates(extra=extra), model
+
+
+def _classical_model(
+    state: CalibrationState, error_model: str, cal: Calibration, arrays: list[np.ndarray]
+) -> tuple[Calibration, ExtendedModel | None]:
+    """``classical_model_for`` up to the model error."""
     x, y, theta, u, v = arrays
     base, _ = state.snapshot()
     with state.lock:
@@ -906,13 +956,48 @@ def run_validate(session: CalibrationSession, req: ValidateRequest) -> Validatio
     )
 
 
+#: a classical dataset's metadata key of its measurements' centroid σ [px] (model error)
+CENTROID_SIGMA_KEY = "centroid_sigma_px"
+
+
+def dataset_centroid_sigma(metadata: Mapping[str, Any]) -> float:
+    """The centroid σ [px] a classical dataset's header records (NaN: none, an older one)."""
+    try:
+        value = float(metadata.get(CENTROID_SIGMA_KEY, "nan"))
+    except (TypeError, ValueError):
+        return math.nan
+    return value if math.isfinite(value) and value >= 0 else math.nan
+
+
+def model_error_note(cal: Calibration) -> str:
+    """What a classical calibration's model error is and what it came from (report)."""
+    if MODEL_ERROR_KEY not in cal.extra:
+        return (
+            "unknown: the measurements' centroid σ is not known (CalibrateScale measures it); "
+            "the predictions omit it."
+        )
+    return (
+        f"σ = {float(cal.extra[MODEL_ERROR_KEY]):.4f} px per image axis: the residuals' "
+        f"variance beyond the centroid's σ ({float(cal.extra['centroid_sigma_px']):.4f} px) and "
+        "the repeatability's; the predicted covariances of FK, IK, MoveToolTip and Validate "
+        "add it."
+    )
+
+
 def _centroid_noise(
     session: CalibrationSession, joints: tuple[float, float], theta: float
 ) -> tuple[float, str]:
-    """σ [px] of one centroid measurement for a validation's prediction, and how it was had:
-    measured at rest at the first test point's joints (settings.noise_frames,
-    ``procedures.measure_noise_floor``), or settings.centroid_sigma assumed."""
+    """σ [px] of one centroid measurement, and how it was had: measured at rest at `joints`
+    (a validation's first test point, the scale path's first pose;
+    settings.noise_frames, ``procedures.measure_noise_floor``), or settings.centroid_sigma
+    assumed."""
     s = session.settings
+    limits = session.limits()
+    if limits is not None:
+        try:
+            limits.check(joints[0], joints[1], theta)
+        except UnreachableError as exc:
+            raise Unreachable(f"centroid noise pose unreachable: {exc}") from exc
     if s.noise_frames < NOISE_FRAMES_MIN:
         return float(s.centroid_sigma), (
             f"assumed σ = {s.centroid_sigma:.4f} px per image axis (noise_frames 0)."
@@ -920,8 +1005,9 @@ def _centroid_noise(
     floor = measure_noise_floor(session.rig, joints[0], joints[1], theta, s.noise_frames)
     return floor.sigma_px, (
         f"σ = {floor.sigma_px:.4f} px per image axis, measured from {len(floor.pixels)} "
-        f"centroids at rest at the first test point's joints (successive differences); the "
-        "measured errors have it beyond the tool tip's predicted σ."
+        f"centroids at rest at joints ({joints[0] * 1e6:.1f}, {joints[1] * 1e6:.1f}) µm, "
+        f"Θ {math.degrees(theta):.2f}° (successive differences); the measured errors have "
+        "it beyond the tool tip's."
     )
 
 

@@ -23,6 +23,12 @@ p − p_c (the frame is located with the same γ), not through p alone.
 ``centroid_noise_sigma``: the σ of one centroid measurement, from measurements at rest
 (the noise the measured errors add to the tool tip's; validations measure it, not assume it).
 
+``model_error_px``: what a fitted image model leaves out (lack of fit): the residuals'
+variance beyond what the measurement noise (centroid σ, repeatability) explains. A
+calibration stores it (``extra["model_error_px"]``, ``MODEL_ERROR_KEY``) and
+``predict_tool_tip`` adds it, isotropic, to both covariances: at a new point the model's
+unmodelled error is as large as at the identified ones, and no parameter covariance shows it.
+
 ``combine_estimate``: an identified parameter combined with an independent estimate of it
 (inverse-variance weights), its covariance with the others updated accordingly.
 
@@ -65,6 +71,7 @@ from xyt_core.kinematics import (
 
 __all__ = [
     "LocatedFrame",
+    "MODEL_ERROR_KEY",
     "NOISE_FRAMES_MIN",
     "Repeatability",
     "ToolTipPrediction",
@@ -75,6 +82,8 @@ __all__ = [
     "extended_tool_tip_covariance",
     "image_point_covariance",
     "located_tool_tip_covariance",
+    "model_error_of",
+    "model_error_px",
     "predict_joints",
     "predict_tool_tip",
     "radial_sigma",
@@ -370,6 +379,36 @@ def centroid_noise_sigma(pixels: ArrayLike) -> float:
     return float(math.sqrt(float(np.sum(d**2)) / (4.0 * (len(w) - 1))))
 
 
+#: the calibration ``extra`` key of its model error [px] per image axis (``model_error_px``)
+MODEL_ERROR_KEY = "model_error_px"
+
+
+def model_error_px(
+    residual_rms_px: float,
+    n: int,
+    n_params: int,
+    centroid_sigma_px: float,
+    repeatability_px: float = 0.0,
+) -> float:
+    """σ [px] per image axis of a fitted image model's lack of fit: the residuals' per-axis
+    variance, unbiased for the fit's p parameters (RMS² / 2 · 2N / (2N − p); residual_rms_px
+    the radial RMS of N measurements), less the centroid's σ² and the repeatability's mean
+    per-axis image variance; 0 when the noise explains the residuals. NaN when unknown."""
+    dof = 2 * n - n_params
+    values = (residual_rms_px, centroid_sigma_px, repeatability_px)
+    if dof <= 0 or not all(math.isfinite(v) and v >= 0 for v in values):
+        return math.nan
+    var = residual_rms_px**2 / 2.0 * (2 * n) / dof
+    return float(math.sqrt(max(0.0, var - centroid_sigma_px**2 - repeatability_px**2)))
+
+
+def model_error_of(cal: Calibration) -> float:
+    """A calibration's stored model error [px] per image axis (0 when it has none)."""
+    value = cal.extra.get(MODEL_ERROR_KEY) if isinstance(cal.extra, dict) else None
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    return float(value) if ok and math.isfinite(value) and value > 0 else 0.0
+
+
 def radial_sigma(covariance: np.ndarray) -> np.ndarray:
     """sqrt(trace Σ): the RMS distance of a 2-D error with covariance Σ (..., 2, 2)."""
     c = np.asarray(covariance, float)
@@ -488,7 +527,8 @@ def predict_tool_tip(
 
     Eq. 1 (robot frame) and eq. 8 (image), or the calibration's extended model when it has
     one; covariances from its parameter covariance (λ's included when identified), the
-    positioning repeatability and, when given, a drift state's 4×4 covariance (drift_cov).
+    positioning repeatability, the model error of an image model (``model_error_of``) and,
+    when given, a drift state's 4×4 covariance (drift_cov).
     """
     kin = KinematicParameters(cal.gamma, cal.length, cal.tau)
     cam = CameraParameters(cal.scale, cal.zeta, cal.u0, cal.v0) if cal.has_image else None
@@ -510,6 +550,9 @@ def predict_tool_tip(
             ic = image_point_covariance(x, y, theta, kin, cam, img_cov, repeatability)[0]
     if cam is None:
         ic = _NAN22
+    lack = model_error_of(cal)  # the image model's unmodelled error, isotropic
+    if lack > 0 and cam is not None:
+        rc, ic = rc + (lack * cam.scale) ** 2 * np.eye(2), ic + lack**2 * np.eye(2)
     if drift_cov is not None:
         dr, di = _drift_parts(float(theta), kin, cam, drift_cov)
         rc, ic = rc + dr, ic + di
