@@ -26,7 +26,14 @@ from xyt_core.kinematics import (
     tool_tip_position,
 )
 from xyt_core.session import CalibrationState, IdentificationRunner
-from xyt_core.session_runs import classical_model_for
+from xyt_core.session_runs import CENTROID_SIGMA_KEY, classical_model_for
+from xyt_core.uncertainty import (
+    MODEL_ERROR_KEY,
+    Repeatability,
+    model_error_of,
+    model_error_px,
+    predict_tool_tip,
+)
 from xyt_sim.budget import load_budget
 from xyt_sim.chain import Geometry, tool_tip
 from xyt_sim.errors import realise
@@ -63,9 +70,14 @@ def dataset(tmp_path_factory):
     sessions.mkdir()
     x, y, theta = classical_extended_trajectory(points_per_side=5)
     u, v = _measure(np.random.default_rng(7), x, y, theta)
-    for name, scale in (("no-scale.csv", None), ("with-scale.csv", CAMERA.scale_m_per_px)):
+    noise = {CENTROID_SIGMA_KEY: repr(CENTROID_SIGMA_PX)}  # what ClassicalCalibrate records
+    for name, scale, meta in (
+        ("no-scale.csv", None, {}),
+        ("with-scale.csv", CAMERA.scale_m_per_px, {}),
+        ("with-noise.csv", CAMERA.scale_m_per_px, noise),
+    ):
         w = DatasetWriter(sessions / name, sequence="classical", scale_m_per_px=scale,
-                          sync_each=False)  # fmt: skip
+                          sync_each=False, metadata=meta)  # fmt: skip
         for i in range(x.size):
             w.append(pose=i, x=x[i], y=y[i], theta=theta[i], u=u[i], v=v[i])
         w.close()
@@ -210,3 +222,63 @@ def test_identify_cli_refuses_the_extended_model_where_the_data_cannot_carry_it(
     doc = json.loads(out)
     assert "extended_model" not in doc
     assert "5 distinct Theta values" in doc["extended_model_note"]
+
+
+# -- model error (lack of fit) -----------------------------------------------------------------
+
+
+def _model_image(cal: Calibration, x, y, theta) -> np.ndarray:
+    ext = cal.extended()
+    if ext is not None:
+        return ext.image_point(x, y, theta)
+    kin = KinematicParameters(cal.gamma, cal.length, cal.tau)
+    cam = CameraParameters(cal.scale, cal.zeta, cal.u0, cal.v0)
+    return robot_to_image(tool_tip_position(x, y, theta, kin), cam)
+
+
+def test_model_error_px_is_what_the_noise_does_not_explain():
+    # 0.3 px radial RMS of 100 measurements, 6 parameters: per axis 0.3² / 2 · 200 / 194
+    var = 0.3**2 / 2 * 200 / 194
+    assert model_error_px(0.3, 100, 6, 0.1, 0.05) == pytest.approx(
+        math.sqrt(var - 0.1**2 - 0.05**2), rel=1e-12
+    )
+    assert model_error_px(0.1, 100, 6, 0.1, 0.05) == 0.0  # the noise explains it all
+    assert math.isnan(model_error_px(0.3, 100, 6, math.nan))  # centroid σ unknown
+    assert math.isnan(model_error_px(0.3, 3, 6, 0.1))  # no degrees of freedom
+    assert model_error_of(Calibration(method="none")) == 0.0
+
+
+@pytest.mark.parametrize("error_model", ["plain", "extended"])
+def test_model_error_matches_the_models_true_error_and_widens_the_prediction(
+    dataset, tmp_path, error_model
+):
+    sessions, arrays = dataset
+    x, y, theta = arrays[:3]
+    state = _state(tmp_path, SCALE_SIGMA)
+    ident = identify_classical(*arrays, CAMERA.scale_m_per_px, seed=SEED)
+    six = Calibration.from_identification(ident)
+    lin, rot = ERRORS.budget.linear, ERRORS.budget.rotary
+    rep = Repeatability(lin.repeatability_m, rot.repeatability_rad)
+    cal, _ = classical_model_for(state, error_model, six, arrays, CENTROID_SIGMA_PX, rep)
+    lack = cal.extra[MODEL_ERROR_KEY]
+    # truth: the model's error against the simulator's noise-free image at the same joints
+    true = math.sqrt(
+        float(np.mean((_model_image(cal, x, y, theta) - _true_image(x, y, theta)) ** 2))
+    )
+    if error_model == "plain":  # the run-out the plain model lacks: about 0.5 px per axis
+        assert true > 0.3 and lack == pytest.approx(true, rel=0.15), (lack, true)
+    else:  # the extended model leaves about the noise: its model error is a small part
+        assert true < 0.05 and lack < 0.06, (lack, true)
+    pred = predict_tool_tip(cal, 300e-6, 210e-6, 0.3, rep)
+    assert pred.image_covariance[0, 0] >= lack**2 and pred.image_covariance[1, 1] >= lack**2
+    assert pred.robot_covariance[0, 0] >= (lack * cal.scale) ** 2
+
+
+def test_identify_takes_the_model_error_from_the_datasets_centroid_sigma(dataset, tmp_path):
+    sessions, _ = dataset
+    state = _state(tmp_path, SCALE_SIGMA)
+    known = _identify(tmp_path, sessions, state, "with-noise.csv", "plain").calibration
+    assert known.extra["centroid_sigma_px"] == pytest.approx(CENTROID_SIGMA_PX)
+    assert known.extra[MODEL_ERROR_KEY] > 0.3  # the plain model's run-out (test above)
+    unknown = _identify(tmp_path, sessions, state, "with-scale.csv", "plain").calibration
+    assert MODEL_ERROR_KEY not in unknown.extra  # an older dataset: no centroid σ, no term
