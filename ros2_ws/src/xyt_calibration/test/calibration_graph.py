@@ -10,10 +10,12 @@ on exit, whatever happened.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from statistics import NormalDist
 from typing import Any
 
 import rclpy
@@ -117,3 +119,41 @@ def warm_up(client: CalibrationClient, kind: str, tries: int = 6, **refused: Any
         assert response.result.message.startswith("refused: "), (kind, response.result.message)
         return
     raise AssertionError(f"no answer to {tries} {kind} warm-up goals")
+
+
+# -- identified parameters against the simulator's truth --------------------------------------
+
+#: Family-wise false-alarm rate of one test's check of all its identified parameters against
+#: the simulator's truth. The simulated graph's noise depends on the processes' timing, so
+#: runs differ whatever the seeds: at 3 sigma each, a check of k = 3 parameters fails 0.8 %
+#: of correct runs, of k = 7 1.9 % (γ at 3.09 sigma failed a clean-clone run). 1e-4 per test
+#: keeps the suite's handful of such checks below one false alarm in 1000 runs.
+FAMILY_FALSE_ALARM = 1e-4
+
+
+def sigma_bound(k: int, rate: float = FAMILY_FALSE_ALARM) -> float:
+    """Bound on |error| / sigma per parameter for a joint check of `k` parameters at the
+    family-wise false-alarm `rate` (Bonferroni: two-sided rate / k each; true for any
+    correlation between them): k = 1: 3.89, 3: 4.15, 6: 4.31, 7: 4.34."""
+    return NormalDist().inv_cdf(1.0 - rate / (2 * k))
+
+
+def assert_matches_truth(msg: Any, truth: dict[str, float]) -> dict[str, float]:
+    """error / sigma per identified parameter of a Calibration message; asserts each is
+    within `sigma_bound(k)` of the truth (k = the message's parameter count).
+
+    What it still catches (k = 3, bound 4.15): a bias of 4.15 sigma in one parameter fails
+    half the runs, 5 sigma four in five, 6 sigma 97 %; a wrong sign, a swapped axis or a
+    unit error is hundreds of sigma. A sigma that is not finite and > 0 fails at once.
+    """
+    names = list(msg.parameter_names)
+    assert names, "no identified parameters"
+    bound = sigma_bound(len(names))
+    z = {}
+    for i, name in enumerate(names):
+        sigma = msg.std_dev[i]
+        assert math.isfinite(sigma) and sigma > 0, (name, sigma)
+        z[name] = (getattr(msg, name) - truth[name]) / sigma
+    bad = {k: round(v, 2) for k, v in z.items() if not abs(v) < bound}
+    assert not bad, f"parameters off by more than {bound:.2f} sigma: {bad} (all: {z})"
+    return z

@@ -29,7 +29,12 @@ import pytest
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
 from action_msgs.msg import GoalStatus  # noqa: E402
-from calibration_graph import calibration_graph, data_params  # noqa: E402
+from calibration_graph import (  # noqa: E402
+    assert_matches_truth,
+    calibration_graph,
+    data_params,
+    sigma_bound,
+)
 from geometry_msgs.msg import PointStamped  # noqa: E402
 from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
 from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
@@ -116,18 +121,6 @@ def sim(tmp_path_factory):
         yield Sim(g.graph, g.ros, g.client, read_truth(g.ros.node), work, measurements, markers)
 
 
-def within_3_sigma(msg: CalibrationMsg, truth: dict[str, float]) -> dict[str, float]:
-    """error / sigma per identified parameter; asserts each is within 3."""
-    z = {}
-    for i, name in enumerate(msg.parameter_names):
-        sigma = msg.std_dev[i]
-        assert math.isfinite(sigma) and sigma > 0, (name, sigma)
-        z[name] = (getattr(msg, name) - truth[name]) / sigma
-    bad = {k: round(v, 2) for k, v in z.items() if abs(v) > 3}
-    assert not bad, f"parameters off by more than 3 sigma: {bad} (all: {z})"
-    return z
-
-
 # -- issue 15: /robot_description and /xyt_calibration/markers --------------------------------
 
 
@@ -208,8 +201,10 @@ def test_scale_factor_matches_the_camera(sim):
     status, result, feedback = sim.run("scale", repetitions=1, apply=True)
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert result.measurements == 5 and feedback[-1].progress == pytest.approx(1.0)
-    # scale_std is the spread of one increment; the estimate averages 4 of them.
-    assert abs(result.scale - sim.truth["scale"]) < 3 * result.scale_std / 2 + 1e-12
+    # scale_std is the spread of one increment; the estimate averages 4 of them. One
+    # parameter at the family rate (calibration_graph.FAMILY_FALSE_ALARM): 3.89 sigma.
+    bound = sigma_bound(1) * result.scale_std / 2
+    assert abs(result.scale - sim.truth["scale"]) < bound + 1e-12
     data = read_dataset(result.dataset_path)
     assert len(data) == 5 and data.has_centroid.all() and set(data.sequence) == {"scale"}
     assert (Path(result.report_path) / "summary.md").is_file()
@@ -227,7 +222,7 @@ def test_self_calibration_matches_the_truth(sim):
     )
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert result.poses_collected == 8
-    within_3_sigma(result.calibration, sim.truth)
+    assert_matches_truth(result.calibration, sim.truth)
     assert {f.stage for f in feedback} == {"servo", "identify"}
     # The Jacobian comes from the scale path: a 66 um chord per 45 deg step is servoed
     # out in a few iterations.
@@ -311,7 +306,7 @@ def test_classical_calibration_matches_the_truth(sim):
     status, result, feedback = sim.run("classical", measurements=100, seed=5, apply=False)
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert result.measurements_collected == 100
-    within_3_sigma(result.calibration, encoder_frame_truth(sim.truth))
+    assert_matches_truth(result.calibration, encoder_frame_truth(sim.truth))
     assert any(f.stage == "identify" for f in feedback)
     data = read_dataset(result.dataset_path)
     assert len(data) == 100 and set(np.unique(data.pose)) == {0, 1, 2, 3, 4}
@@ -585,7 +580,7 @@ def test_designed_self_calibration_one_step_servo_matches_the_truth(sim):
     status, result, feedback = sim.run("self", design="optimal", poses=8, seed=3, apply=False)
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert result.poses_collected == 8
-    within_3_sigma(result.calibration, sim.truth)
+    assert_matches_truth(result.calibration, sim.truth)
     assert feedback[0].stage == "design", [f.stage for f in feedback[:3]]
     assert list(feedback[0].predicted_names) == ["gamma", "length", "tau"]
     assert list(result.predicted_sigma) == pytest.approx(list(feedback[0].predicted_sigma))

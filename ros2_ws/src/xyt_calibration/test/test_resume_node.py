@@ -3,8 +3,9 @@
 One simulated graph: a 12-pose self-calibration is cancelled after 6 poses (on
 feedback), then resumed from its dataset with `resume_dataset`: the kept poses
 are copied, not collected again, every planned Θ is in the new dataset once,
-and γ, L, τ match the simulator's truth within 3 σ. Then what cannot be resumed
-is refused before anything moves.
+and γ, L, τ match the simulator's truth (4.15 σ each: a 1e-4 family false-alarm
+rate, calibration_graph.assert_matches_truth). Then what cannot be resumed is
+refused before anything moves.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import pytest
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
 from action_msgs.msg import GoalStatus  # noqa: E402
-from calibration_graph import calibration_graph, data_params  # noqa: E402
+from calibration_graph import assert_matches_truth, calibration_graph, data_params  # noqa: E402
 from xyt_calibration.demo import read_truth  # noqa: E402
 from xyt_core.dataset import DatasetWriter, read_dataset  # noqa: E402
 from xyt_core.sequences import self_calibration_poses  # noqa: E402
@@ -88,14 +89,12 @@ def test_a_cancelled_self_calibration_resumes_from_its_dataset(sim):
     planned = self_calibration_poses(POSES, STEP)
     assert np.allclose(np.sort(data.theta), planned, atol=1e-6)
     assert sorted(data.pose) == list(range(POSES))
-    # nothing collected again: the servo's feedback starts after the kept poses
+    # nothing collected again: the servo's feedback starts after the kept poses. The
+    # dataset above proves every remaining pose was collected; feedback does not: the
+    # result can arrive before the last pose's feedback (a clean-clone run saw 11 of 12).
     servo = [f.pose for f in feedback if f.stage == "servo"]
-    assert servo and min(servo) >= len(kept) and max(servo) == POSES
-    truth = sim["truth"]
-    msg = result.calibration
-    for i, name in enumerate(msg.parameter_names):
-        error = getattr(msg, name) - truth[name]
-        assert abs(error) < 3 * msg.std_dev[i], (name, error / msg.std_dev[i])
+    assert servo and min(servo) >= len(kept) and max(servo) <= POSES
+    assert_matches_truth(result.calibration, sim["truth"])
 
 
 @pytest.mark.parametrize("case", ["outside", "other_target", "classical"])
