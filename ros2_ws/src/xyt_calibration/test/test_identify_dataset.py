@@ -2,12 +2,12 @@
 
 calibration_node runs alone (no driver, no camera) on synthetic classical datasets
 with known truth: one of the paper's 1081 measurements (the service and the action
-must agree), one of 400 000 (beyond the service's MAX_SERVICE_ROWS; its differential
-evolution takes seconds, long enough to be cancelled while it runs).
+must agree), one of MAX_SERVICE_ROWS + 1 (the service refuses it), one of 400 000
+(reading it takes seconds, long enough for a cancel sent at acceptance to be pending
+when the differential evolution starts).
 """
 
 import math
-import threading
 import time
 
 import pytest
@@ -25,6 +25,9 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 NS = "/xyt_calibration"
 BIG_ROWS = 400_000
+#: one row over the service's limit: what the service refuses, read in a second, not the
+#: big one's 4-7 s (the service reads before it counts; each re-send of ros.call reads again)
+OVER_ROWS = MAX_SERVICE_ROWS + 1
 
 
 @pytest.fixture(scope="module")
@@ -35,6 +38,8 @@ def bench(tmp_path_factory):
     small = classical_dataset(n_measurements=1081, seed=11)
     small.write_csv(sessions / "classical-1081.csv")
     classical_dataset(n_measurements=BIG_ROWS, seed=12).write_csv(sessions / "classical-big.csv")
+    over = classical_dataset(n_measurements=OVER_ROWS, seed=13)
+    over.write_csv(sessions / "classical-over.csv")
     node = NodeProcess(
         "xyt_calibration",
         "calibration_node",
@@ -100,33 +105,46 @@ def test_the_service_refuses_a_large_dataset_naming_the_action(bench):
     response = ros.call(
         Identify,
         f"{NS}/identify",
-        Identify.Request(method="classical", dataset_path="classical-big.csv", seed=5),
+        Identify.Request(method="classical", dataset_path="classical-over.csv", seed=5),
         timeout=120.0,
     )
     assert not response.success
-    assert f"{BIG_ROWS} rows" in response.message and str(MAX_SERVICE_ROWS) in response.message
+    assert f"{OVER_ROWS} rows" in response.message and str(MAX_SERVICE_ROWS) in response.message
     assert "identify_dataset" in response.message
 
 
 def test_cancel_stops_the_identification(bench):
+    """The cancel goes out as soon as the goal is accepted. The DE's cost is profiled
+    through a Gram matrix, so its generations take ~1 ms whatever the rows and the whole
+    DE ~0.2 s: a cancel sent on the first feedback missed it on a loaded machine. What
+    takes seconds is reading the 400 000 rows before the DE (4-7 s, longer under load,
+    as the cancel's round trip is), so the cancel is pending when the DE starts (or lands
+    in it), and the DE's generation callback stops the run: CANCELED, not the SUCCEEDED
+    a run that ignored the cancel would end with after its polish."""
     ros, node, _ = bench
-    feedback = []
-    started = threading.Event()
+    first_feedback: list[float] = []
 
-    def on_feedback(msg):
-        feedback.append(msg)
-        started.set()
+    def on_feedback(_msg):
+        if not first_feedback:
+            first_feedback.append(time.monotonic())
 
     client = ros.action_client(IdentifyDataset, f"{NS}/identify_dataset")
     handle = ros.send_goal(client, _goal("classical-big.csv"), feedback=on_feedback)
-    assert started.wait(120.0), "no feedback from the identification: " + node.output()[-2000:]
-    cancelled_at = time.monotonic()
-    wait_future(handle.cancel_goal_async(), 30.0, "cancel response")
-    status, result = _end(ros, handle, 60.0)
-    took = time.monotonic() - cancelled_at
-    assert status == GoalStatus.STATUS_CANCELED, result.message
+    assert handle.accepted
+    cancel = wait_future(handle.cancel_goal_async(), 30.0, "cancel response")
+    # the goal was still running when the cancel arrived (an ended one is not listed)
+    canceling = [bytes(g.goal_id.uuid) for g in cancel.goals_canceling]
+    assert canceling == [bytes(handle.goal_id.uuid)], cancel
+    status, result = _end(ros, handle, 300.0)
+    ended = time.monotonic()
+    assert status == GoalStatus.STATUS_CANCELED, result.message + node.output()[-2000:]
     assert "cancelled during identification" in result.message and not result.success
-    assert took < 5.0, f"cancel took {took:.1f} s"
+    # Stopped at the DE generation that saw the cancel (its feedback is published just
+    # before), not after the polish (least squares on 800 000 residuals, 3.4 s idle) and
+    # the model selection; the feedback may come after the result.
+    wait_for(lambda: first_feedback, 30, "IdentifyDataset feedback")
+    took = ended - first_feedback[0]
+    assert took < 5.0, f"the identification ended {took:.1f} s after its first DE generation"
     # the node still answers
     again = ros.call(GetCalibration, f"{NS}/get_calibration", GetCalibration.Request())
     assert again.message == "no active calibration"
