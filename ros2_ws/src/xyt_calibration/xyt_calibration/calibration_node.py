@@ -31,14 +31,13 @@ import sys
 from typing import Any
 
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.action import ActionServer
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Temperature
 from xyt_common.guard import guard_cancel, guard_execute, guard_goal, guard_service
-from xyt_common.rclpy_fixes import SideNode
+from xyt_common.rclpy_fixes import SafeActionServer, SideNode
 from xyt_core.calibration_store import CalibrationFileError, CalibrationStore
 from xyt_core.data_roots import DataRoots
 from xyt_core.session import (
@@ -152,7 +151,7 @@ class CalibrationNode(CalibrationActions, CalibrationServices, Node):
             (MoveToolTip, "move_tool_tip", self._execute_move_tool_tip),
             (Reanchor, "reanchor", self._execute_reanchor),
         ):
-            ActionServer(
+            SafeActionServer(
                 self,
                 action_type,
                 f"{NS}/{name}",
@@ -161,7 +160,7 @@ class CalibrationNode(CalibrationActions, CalibrationServices, Node):
                 cancel_callback=guard_cancel(self, name),
                 callback_group=self.group,
             )
-        ActionServer(
+        SafeActionServer(
             self,
             IdentifyDataset,
             f"{NS}/identify_dataset",

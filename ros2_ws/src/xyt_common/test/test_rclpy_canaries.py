@@ -241,3 +241,101 @@ def test_spin_once_raises_invalid_handle_for_an_event_handler_destroyed_while_wa
     finally:
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
+
+
+# --- SafeActionServer: ros2/rclpy#1236 / #1667, fix proposed in ros2/rclpy#1668 --------
+
+
+def expire_in_the_window(
+    context: Context, server_class: type, settled: Any = None
+) -> tuple[list, Any, Any]:
+    """A goal that rcl expires between its execute callback ending and its result being set.
+
+    The expiry is forced there in-process: the execute callback, after aborting the goal,
+    runs the server's expiry coroutine for it, as the executor's expire task on another
+    thread would. A result request is registered first. Returns (exceptions the spin
+    raised, the result future, the server) once the spin failed or the result came, and
+    `settled(server)` holds (when given; the spin goes on meanwhile).
+    """
+    pytest.importorskip("xyt_interfaces")
+    from action_msgs.msg import GoalInfo
+    from rclpy.executors import MultiThreadedExecutor
+    from xyt_common.rclpy_fixes import SafeActionClient
+    from xyt_interfaces.action import Reference
+
+    asked, release = threading.Event(), threading.Event()
+    holder: dict[str, Any] = {}
+
+    def execute(goal_handle: Any) -> Any:
+        assert release.wait(TIMEOUT), "the result request never reached the server"
+        goal_handle.abort()
+        expiry = holder["server"]._execute_expire_goals([GoalInfo(goal_id=goal_handle.goal_id)])
+        try:
+            expiry.send(None)
+        except StopIteration:
+            pass
+        return Reference.Result(message="aborted")
+
+    server_node = Node("canary_expire_server", context=context)
+    client_node = Node("canary_expire_client", context=context)
+    server = holder["server"] = server_class(server_node, Reference, "canary_expire", execute)
+    original = server._execute_get_result_request
+
+    async def tell_when_asked(request: Any) -> None:
+        await original(request)
+        asked.set()
+
+    server._execute_get_result_request = tell_when_asked
+    client = SafeActionClient(client_node, Reference, "canary_expire")
+    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    executor.add_node(server_node)
+    executor.add_node(client_node)
+    stop, failed, errors = threading.Event(), threading.Event(), []
+
+    def spin() -> None:
+        while not stop.is_set() and context.ok():
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except Exception as exc:  # noqa: BLE001 - what the node's spin would die of
+                errors.append(exc)
+                failed.set()
+
+    spinner = threading.Thread(target=spin, name="canary-expire-spin", daemon=True)
+    spinner.start()
+    try:
+        assert client.wait_for_server(timeout_sec=TIMEOUT), "no action server"
+        sent = client.send_goal_async(Reference.Goal(x=True))
+        accepted = threading.Event()
+        sent.add_done_callback(lambda _: accepted.set())
+        assert accepted.wait(TIMEOUT) and sent.result().accepted, "the goal was not accepted"
+        result = sent.result().get_result_async()
+        assert asked.wait(TIMEOUT), "the server did not take the result request"
+        release.set()
+        came = threading.Event()
+        result.add_done_callback(lambda _: came.set())
+        deadline = threading.Event()
+        for _ in range(int(TIMEOUT / 0.1)):
+            if came.is_set() or failed.is_set() or deadline.wait(0.1):
+                break
+        for _ in range(int(TIMEOUT / 0.1) if settled is not None else 0):
+            if failed.is_set() or settled(server) or deadline.wait(0.1):
+                break
+        return errors, result, server
+    finally:
+        stop.set()
+        spinner.join(timeout=TIMEOUT)
+        client.destroy()
+        server.destroy()
+        executor.shutdown(timeout_sec=1.0)
+        client_node.destroy_node()
+        server_node.destroy_node()
+
+
+def test_action_server_loses_the_result_of_a_goal_expired_before_its_result_is_set(context):
+    from rclpy.action import ActionServer
+
+    errors, result, _ = expire_in_the_window(context, ActionServer)
+    assert any(isinstance(e, KeyError) for e in errors), _obsolete(
+        "rclpy_fixes.SafeActionServer", "ros2/rclpy#1668"
+    )
+    assert not result.done()

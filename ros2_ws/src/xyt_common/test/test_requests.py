@@ -162,3 +162,27 @@ def test_without_asking_again_a_lost_result_is_waited_for_in_vain(graph):
     assert type(client).dropped == 1
     with pytest.raises(requests.RequestTimeout, match="no move result within 2 s"):
         requests.wait_future(future, 2.0, "move result")
+
+
+def test_safe_action_server_answers_a_goal_expired_before_its_result_is_set():
+    """The canary's race (test_rclpy_canaries.expire_in_the_window) with SafeActionServer:
+    the spin goes on, the waiting result request gets the result, and the expired goal is
+    then forgotten."""
+    import rclpy
+    from action_msgs.msg import GoalStatus
+    from rclpy.context import Context
+    from test_rclpy_canaries import expire_in_the_window
+    from xyt_common.rclpy_fixes import SafeActionServer
+
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        errors, result, server = expire_in_the_window(
+            context, SafeActionServer, settled=lambda s: not s._result_futures
+        )
+    finally:
+        rclpy.try_shutdown(context=context)
+    assert not errors, errors
+    assert result.done() and result.result().status == GoalStatus.STATUS_ABORTED
+    assert result.result().result.message == "aborted"
+    assert not server._result_futures and not server._goal_handles  # forgotten after all

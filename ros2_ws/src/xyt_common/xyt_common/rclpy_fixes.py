@@ -1,6 +1,7 @@
 """Workarounds for races in rclpy (Jazzy), in one place: every node, CLI and test uses these.
 
 - `SafeActionClient`: an ActionClient that never loses a goal, result or cancel response.
+- `SafeActionServer`: an ActionServer whose goal expiry cannot end the spin or drop a result.
 - `spin`: `executor.spin()` that survives a subscription destroyed while spinning.
 - `Spinner`: one node spun on a background thread that survives a failing callback.
 - `take_over_clock`: a node's ROS clock set by the caller instead of by /clock.
@@ -21,7 +22,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from rclpy.action import ActionClient
+from rclpy.action import ActionClient, ActionServer
 from rclpy.node import Node
 
 
@@ -57,6 +58,49 @@ class SafeActionClient(ActionClient):
     async def execute(self, taken_data: Any) -> None:
         with self._xyt_lock:
             await super().execute(taken_data)
+
+
+class SafeActionServer(ActionServer):
+    """rclpy's ActionServer whose expiry of a goal waits for the goal's result to be set.
+
+    rcl expires a goal that reached a terminal state once its result timeout passed, and
+    Jazzy's server then drops the goal's result future on an executor task of its own.
+    With a multi-threaded executor that task can run between the execute callback ending
+    (the goal already terminal) and `_execute_goal` setting the result: the result is
+    lost and the KeyError ends the node's spin. The timeout runs on the node's clock
+    from the goal's acceptance stamp; under use_sim_time a goal accepted before the first
+    /clock is stamped 0 and expires as it ends (the simulated clock is epoch-like): a
+    calibration_node died so on a warm-up goal. Here an expired goal whose result is not
+    set yet is forgotten only once it is (a result request meanwhile is answered), and
+    the result timeout is an hour (RESULT_TIMEOUT_S) rather than 15 minutes.
+
+    Upstream: ros2/rclpy#1236 and #1667; fix proposed in ros2/rclpy#1668 (a lock over
+    both registries), in no release. Canary: test_action_server_loses_the_result_...
+    """
+
+    RESULT_TIMEOUT_S = 3600
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("result_timeout", self.RESULT_TIMEOUT_S)
+        super().__init__(*args, **kwargs)
+
+    async def _execute_expire_goals(self, expired_goals: Any) -> None:
+        for goal in expired_goals:
+            uuid = bytes(goal.goal_id.uuid)
+            future = self._result_futures.get(uuid)
+            if future is not None and not future.done():
+                future.add_done_callback(lambda _f, u=uuid: self._forget_goal(u))
+                continue
+            self._forget_goal(uuid)
+
+    def _forget_goal(self, uuid: bytes) -> None:
+        """Drop an expired goal's handle and result future (rclpy's expiry, tolerant)."""
+        handle = self._goal_handles.pop(uuid, None)
+        if handle is not None:
+            handle.destroy()
+        future = self._result_futures.pop(uuid, None)
+        if future is not None:
+            self.remove_future(future)
 
 
 def keep_spinning(

@@ -21,11 +21,12 @@ from collections.abc import Callable
 
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from rclpy.action import ActionServer, CancelResponse
+from rclpy.action import CancelResponse
 from rclpy.callback_groups import CallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 from xyt_common.guard import guard_cancel, guard_execute, guard_goal, guard_service
+from xyt_common.rclpy_fixes import SafeActionServer
 from xyt_interfaces.action import MoveJoints, Reference
 from xyt_interfaces.srv import GetControllerInfo
 
@@ -56,7 +57,7 @@ class MotionInterface:
         self._ros_time, self._stop_answer, self._after_move = ros_time, stop_answer, after_move
         group = callback_group or ReentrantCallbackGroup()
         self.servers = [
-            ActionServer(
+            SafeActionServer(
                 node,
                 action,
                 name,
