@@ -220,6 +220,10 @@ def test_periodic_drift_check_reanchors_by_itself_but_never_during_a_sequence(si
             status, seq = run(client, "classical", measurements=60, seed=4, apply=False)
             if not (status == GoalStatus.STATUS_ABORTED and "is running" in seq.message):
                 break
+            # right after that check ends: the next is a period away (on a loaded machine
+            # the checks ran back to back and ten quick re-sends all met the same one)
+            done = len(checks())
+            wait_for(lambda n=done: len(checks()) > n, 120.0, "the running drift check to end")
         assert status == GoalStatus.STATUS_SUCCEEDED, seq.message
         stamps = read_dataset(seq.dataset_path).stamp
         start, end = float(np.nanmin(stamps)), float(np.nanmax(stamps))
