@@ -798,7 +798,7 @@ def classical_model_for(
     lack = model_error_px(rms, len(x), n_params, centroid_sigma_px, rep_px)
     if not math.isfinite(lack):
         return cal, model
-    extra = {**cal.extra, MODEL_ERROR_KEY: lack, "centroid_sigma_px": float(centroid_sigma_px)}
+    extra = {**cal.extra, MODEL_ERROR_KEY: lack, CENTROID_SIGMA_KEY: float(centroid_sigma_px)}
     return cal.with_updates(extra=extra), model
 
 
@@ -978,7 +978,7 @@ def model_error_note(cal: Calibration) -> str:
         )
     return (
         f"σ = {float(cal.extra[MODEL_ERROR_KEY]):.4f} px per image axis: the residuals' "
-        f"variance beyond the centroid's σ ({float(cal.extra['centroid_sigma_px']):.4f} px) and "
+        f"variance beyond the centroid's σ ({float(cal.extra[CENTROID_SIGMA_KEY]):.4f} px) and "
         "the repeatability's; the predicted covariances of FK, IK, MoveToolTip and Validate "
         "add it."
     )
