@@ -31,8 +31,10 @@ coefficients. Model selection is forward selection by cross-validation on held-o
 measurements: folds are groups of Θ values (held-out Θ, the hard case for the rotary
 terms) when the data hold at least 4 distinct Θ, else random folds; a candidate enters
 when it lowers the held-out mean squared error in the folds by at least ``Z_MIN``
-standard errors of the per-fold improvement *and* lowers the BIC on all data. Each term's
-report says kept or dropped with those numbers. The selection uses the model linearised
+standard errors of the per-fold improvement *and* lowers the BIC on all data; when no
+single term does, every pair of the remaining terms is tried the same way (terms that
+act together, such as the rotary harmonics over a dozen Θ values, can each fail alone).
+Each term's report says kept or dropped with those numbers. The selection uses the model linearised
 at the plain estimate (exact in the coefficients); the final fit iterates to convergence.
 
 What data identify what: classical data (image positions over an X-Y area at several Θ)
@@ -553,48 +555,68 @@ def select_model(
     plain_cv = math.sqrt(current.mean())
     reports: dict[str, TermReport] = {}
     remaining = list(candidates)
+
+    def trial(names: tuple[str, ...]) -> tuple[float, tuple[str, ...], np.ndarray, float, float]:
+        """(held-out MSE, names, per-fold MSE, z, ΔBIC) of adding `names` to the kept terms."""
+        trial_cols = np.concatenate([cols, *(col_of[t] for t in names)])
+        _null_space_check(jac[:, trial_cols], _param_names(selected + list(names)), n_rows)
+        mse = _linear_cv(jac, r0, trial_cols, fold_rows, k)
+        d = current - mse
+        se = float(d.std(ddof=1)) / math.sqrt(k) if k > 1 else math.inf
+        z = float(d.mean()) / se if se > 0 else (math.inf if d.mean() > 0 else 0.0)
+        return float(mse.mean()), names, mse, z, bic(trial_cols) - bic(cols)
+
+    def passes(a: tuple[float, tuple[str, ...], np.ndarray, float, float]) -> bool:
+        return a[3] >= z_min and a[4] < 0
+
     while remaining:
         trials = []
         unusable: list[str] = []
         for t in remaining:
-            trial_cols = np.concatenate([cols, col_of[t]])
             try:
-                _null_space_check(jac[:, trial_cols], _param_names(selected + [t]), n_rows)
+                trials.append(trial((t,)))
             except IdentifiabilityError as exc:
                 reports[t] = TermReport(
                     t, False, f"dropped: {exc}", math.nan, math.sqrt(current.mean()), math.nan
                 )
                 unusable.append(t)
-                continue
-            mse = _linear_cv(jac, r0, trial_cols, fold_rows, k)
-            d = current - mse
-            se = float(d.std(ddof=1)) / math.sqrt(k) if k > 1 else math.inf
-            z = float(d.mean()) / se if se > 0 else (math.inf if d.mean() > 0 else 0.0)
-            trials.append((float(mse.mean()), t, mse, z, bic(trial_cols) - bic(cols)))
         remaining = [t for t in remaining if t not in unusable]
         if not trials:
             break
         trials.sort(key=lambda a: a[0])
-        passing = [a for a in trials if a[3] >= z_min and a[4] < 0]
+        passing = [a for a in trials if passes(a)]
+        if not passing:
+            # Look one step further: two terms that act together (the rotary harmonics,
+            # whose Θ-offsets alias each other over a few Θ values) can each fail alone.
+            pairs = []
+            for i, a in enumerate(remaining):
+                for b in remaining[i + 1 :]:
+                    try:
+                        pairs.append(trial((a, b)))
+                    except IdentifiabilityError:
+                        continue
+            passing = sorted((a for a in pairs if passes(a)), key=lambda a: a[0])
         if passing:
             best_mse, best, best_fold, best_z, best_dbic = passing[0]
-            selected.append(best)
-            cols = np.concatenate([cols, col_of[best]])
-            reports[best] = TermReport(
-                best,
-                True,
-                f"kept: held-out RMS {math.sqrt(current.mean()):.4g} -> "
-                f"{math.sqrt(best_mse):.4g} px (z = {best_z:.3g} >= {z_min:g}), "
-                f"delta BIC {best_dbic:.4g}",
-                math.sqrt(best_mse),
-                math.sqrt(current.mean()),
-                best_z,
-                best_dbic,
-            )
+            together = f" (together with {' + '.join(best)}; neither passed alone)"
+            for name in best:
+                selected.append(name)
+                reports[name] = TermReport(
+                    name,
+                    True,
+                    f"kept: held-out RMS {math.sqrt(current.mean()):.4g} -> "
+                    f"{math.sqrt(best_mse):.4g} px (z = {best_z:.3g} >= {z_min:g}), "
+                    f"delta BIC {best_dbic:.4g}" + (together if len(best) > 1 else ""),
+                    math.sqrt(best_mse),
+                    math.sqrt(current.mean()),
+                    best_z,
+                    best_dbic,
+                )
+                remaining.remove(name)
+            cols = np.concatenate([cols, *(col_of[t] for t in best)])
             current = best_fold
-            remaining.remove(best)
             continue
-        for mse_mean, t, _mse, z, dbic in trials:
+        for mse_mean, (t,), _mse, z, dbic in trials:
             why = []
             if z < z_min:
                 why.append(f"held-out gain z = {z:.3g} < {z_min:g}")
