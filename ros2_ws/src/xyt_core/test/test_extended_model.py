@@ -98,6 +98,24 @@ def test_a_term_zeroed_in_the_budget_is_dropped_with_its_reason(term):
         assert ("z =" in report.reason) or ("BIC" in report.reason)
 
 
+def test_terms_that_fail_alone_enter_as_a_pair_with_their_true_values():
+    # budget seed 5: each rotary harmonic alone fails the held-out test (z < 3), the pair
+    # passes; the greedy step alone leaves both out and the held-out error 4x higher
+    sim = bench(5)
+    data, plain, model = _calibrate(sim)
+    greedy = select_model(data, plain.values, pairs=False)
+    assert not {"rotary_1", "rotary_2"} & set(greedy.terms)
+    assert {"rotary_1", "rotary_2"} <= set(model.terms)
+    for name in ("rotary_1", "rotary_2"):
+        report = next(r for r in model.reports if r.name == name)
+        assert "as the pair rotary_1 + rotary_2" in report.reason
+    assert greedy.selection["cv_rms_px"] > 3.0 * model.selection["cv_rms_px"]
+    truth = rotary_truth(sim, model.reference.x_ref, model.reference.y_ref)
+    for name in ("rotary_1", "rotary_2"):
+        value, sigma = model.term(name)
+        assert np.all(np.abs((value - truth[name]) / sigma) < 3.0), (name, value, truth[name])
+
+
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_held_out_ap_improves_at_least_4x_over_plain_and_stays_below_half_a_micrometre(seed):
     sim = bench(seed)

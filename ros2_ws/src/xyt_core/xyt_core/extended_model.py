@@ -517,11 +517,13 @@ def select_model(
     z_min: float = Z_MIN,
     lut: str | None = "image",
     reference: ModelReference | None = None,
+    pairs: bool = True,
 ) -> ExtendedModel:
     """Forward selection of the extended terms by held-out cross-validation (module docstring).
 
     base0: the plain estimate (γ, L, τ, ζ, u0, v0). lut: "image", "joint" or None, the
     residual look-up table tried after the terms (kept when it lowers the held-out error).
+    pairs: try pairs of terms when no single term passes (False: the greedy step alone).
     """
     candidates = _check_terms(candidates)
     ref = reference or ModelReference.from_joints(data.x, data.y)
@@ -585,7 +587,7 @@ def select_model(
             break
         trials.sort(key=lambda a: a[0])
         passing = [a for a in trials if passes(a)]
-        if not passing:
+        if not passing and pairs:
             # Look one step further: two terms that act together (the rotary harmonics,
             # whose Θ-offsets alias each other over a few Θ values) can each fail alone.
             pairs = []
@@ -598,7 +600,7 @@ def select_model(
             passing = sorted((a for a in pairs if passes(a)), key=lambda a: a[0])
         if passing:
             best_mse, best, best_fold, best_z, best_dbic = passing[0]
-            together = f" (together with {' + '.join(best)}; neither passed alone)"
+            together = f" (as the pair {' + '.join(best)}: neither passed alone)"
             for name in best:
                 selected.append(name)
                 reports[name] = TermReport(
