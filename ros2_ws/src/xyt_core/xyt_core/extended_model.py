@@ -34,8 +34,9 @@ when it lowers the held-out mean squared error in the folds by at least ``Z_MIN`
 standard errors of the per-fold improvement *and* lowers the BIC on all data; when no
 single term does, every pair of the remaining terms is tried the same way (terms that
 act together, such as the rotary harmonics over a dozen Θ values, can each fail alone).
-Each term's report says kept or dropped with those numbers. The selection uses the model linearised
-at the plain estimate (exact in the coefficients); the final fit iterates to convergence.
+Each term's report says kept or dropped with those numbers. The selection uses the model
+linearised at the plain estimate (exact in the coefficients); the final fit iterates to
+convergence.
 
 What data identify what: classical data (image positions over an X-Y area at several Θ)
 identify every term, the rotary ones only with enough distinct Θ (the paper's 5 squares
@@ -590,14 +591,14 @@ def select_model(
         if not passing and pairs:
             # Look one step further: two terms that act together (the rotary harmonics,
             # whose Θ-offsets alias each other over a few Θ values) can each fail alone.
-            pairs = []
+            pair_trials = []
             for i, a in enumerate(remaining):
                 for b in remaining[i + 1 :]:
                     try:
-                        pairs.append(trial((a, b)))
+                        pair_trials.append(trial((a, b)))
                     except IdentifiabilityError:
                         continue
-            passing = sorted((a for a in pairs if passes(a)), key=lambda a: a[0])
+            passing = sorted((a for a in pair_trials if passes(a)), key=lambda a: a[0])
         if passing:
             best_mse, best, best_fold, best_z, best_dbic = passing[0]
             together = f" (as the pair {' + '.join(best)}: neither passed alone)"
