@@ -26,7 +26,8 @@ cannot separate the rotary harmonics), its extended model selected on its measur
 then the same test points are validated again: the classical model through its extended
 model, the self model with the extended model's robot-frame terms, its γ combined with that
 model's, L, τ re-anchored on its frame probe's Θ = 0 / π images and the frame origin moved
-by the model's displacement there (session_runs._validation_model, _reanchored_tool).
+by the model's displacement there (xyt_core.protocol.run_validate: _validation_model,
+_reanchored_tool).
 predicted_over_measured: per model, the mean over the test points of the predicted radial
 σ (Iso9283Point.predicted_sigma_m: the self model's measured through its located frame,
 with that frame's own errors; plus the centroid noise the measurement adds: the Validate
@@ -128,8 +129,8 @@ def sigma_difference(a: object, b: object, name: str) -> float:
 
 def reanchor_bench_s(result: object) -> float:
     """Bench seconds (bench_time.BenchTiming) of a Reanchor result's poses, from its dataset."""
-    from xyt_core.bench_time import BenchTiming
-    from xyt_core.dataset import read_dataset
+    from xyt_core.design.bench_time import BenchTiming
+    from xyt_core.records.dataset import read_dataset
 
     data = read_dataset(result.dataset_path)
     return float(BenchTiming().sequence_s(data.x, data.y, data.theta, 1))
@@ -268,7 +269,7 @@ def _test_point_distance_um(steps: dict, name: str) -> float:
     """Smallest joint-space distance [µm] from a test point's joints to an identification pose
     at the same Θ (the self-calibration's and the classical datasets)."""
     import numpy as np
-    from xyt_core.dataset import read_dataset
+    from xyt_core.records.dataset import read_dataset
 
     step = steps.get(name)
     if step is None or not step.ok:
@@ -298,7 +299,7 @@ def _rp_se_um(result: object) -> float:
     """Bootstrap standard error [µm] of a validation's largest RP (`rp_max_m`), from its
     attained positions (m in the robot frame, px in the image: scaled as rp_max_m is)."""
     import numpy as np
-    from xyt_core.iso9283 import iso9283_repeatability, rp_max_standard_error
+    from xyt_core.model.iso9283 import iso9283_repeatability, rp_max_standard_error
 
     sets = [np.column_stack([p.attained_a, p.attained_b]) for p in result.points]
     if not sets or any(len(a) < 2 for a in sets):

@@ -60,9 +60,9 @@ from xyt_bags.bag import (  # noqa: E402
 )
 from xyt_bags.bag_dataset import reidentify_from_bag, write_session_bag  # noqa: E402
 from xyt_bags.record_session import SessionRecorder  # noqa: E402
-from xyt_core.calibration_store import Calibration  # noqa: E402
-from xyt_core.dataset import read_dataset  # noqa: E402
-from xyt_core.synthetic import classical_dataset  # noqa: E402
+from xyt_core.protocol.synthetic import classical_dataset  # noqa: E402
+from xyt_core.records.calibration import Calibration  # noqa: E402
+from xyt_core.records.dataset import read_dataset  # noqa: E402
 from xyt_interfaces.msg import Measurement  # noqa: E402
 
 START = 1_700_000_000_000_000_000

@@ -55,14 +55,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-from xyt_calibration.demo import DemoConfig, encoder_frame_truth, run_demo, summary_lines
-from xyt_core.design import (
-    camera_frames_within,
-    paper_classical_design,
-    paper_self_calibration_design,
-    sigma_floor,
-)
-from xyt_core.kinematics import PAPER_CAMERA, PAPER_SELF_CALIBRATION
+from xyt_calibration.demo import DemoConfig, run_demo, summary_lines
+from xyt_core.design.optimal import paper_classical_design, paper_self_calibration_design
+from xyt_core.design.search import camera_frames_within, sigma_floor
+from xyt_core.model.paper import PAPER_CAMERA, PAPER_SELF_CALIBRATION
+from xyt_sim.truth import encoder_frame_truth
 
 #: the paper protocols' predicted σ on the simulator (sim.yaml's truth is the paper's)
 PRESET_SIGMA = {

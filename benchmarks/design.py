@@ -34,33 +34,26 @@ ROOT = Path(__file__).resolve().parents[1]
 for _pkg in ("xyt_driver", "xyt_core", "xyt_sim"):
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / _pkg))
 
-from xyt_core.design import (  # noqa: E402
+from xyt_core.design.optimal import (  # noqa: E402
     DESIGN_NOISE,
     BenchTiming,
-    DesignError,
     design_classical,
     design_self_calibration,
     paper_classical_design,
     paper_self_calibration_design,
-    sigma_ratio,
 )
-from xyt_core.identification import identify_self_calibration  # noqa: E402
-from xyt_core.kinematics import (  # noqa: E402
-    PAPER_CAMERA,
-    PAPER_SELF_CALIBRATION,
+from xyt_core.design.result import DesignError, sigma_ratio  # noqa: E402
+from xyt_core.identification.solver import identify_self_calibration  # noqa: E402
+from xyt_core.model.kinematics import (  # noqa: E402
     CameraParameters,
     JointLimits,
     KinematicParameters,
     robot_to_image,
 )
-from xyt_core.procedures import (  # noqa: E402
-    CentroidSample,
-    Joints,
-    Recorder,
-    UnidirectionalRig,
-    collect_self_calibration,
-)
-from xyt_core.servo import PosePredictor, correct_servo_residuals  # noqa: E402
+from xyt_core.model.paper import PAPER_CAMERA, PAPER_SELF_CALIBRATION  # noqa: E402
+from xyt_core.protocol.rig import CentroidSample, Joints, Recorder, UnidirectionalRig  # noqa: E402
+from xyt_core.protocol.self_collection import collect_self_calibration  # noqa: E402
+from xyt_core.protocol.servo import PosePredictor, correct_servo_residuals  # noqa: E402
 from xyt_driver.sim_model import SimulatedStage  # noqa: E402
 
 TRUTH = PAPER_SELF_CALIBRATION  # sim.yaml's truth
@@ -72,7 +65,7 @@ LABELS = {"gamma": "urad", "length": "nm", "tau": "urad", "zeta": "urad", "u0": 
 
 
 class SimRig:
-    """procedures.Rig on SimulatedStage with a simulated clock and a camera (eq. 8 + noise)."""
+    """rig.Rig on SimulatedStage with a simulated clock and a camera (eq. 8 + noise)."""
 
     def __init__(self, start: tuple[float, float, float], seed: int) -> None:
         self.stage = SimulatedStage(params=TRUTH, limits=LIMITS, seed=seed, initial=start)

@@ -38,16 +38,13 @@ from sim_bench_data import (  # noqa: E402
     validate,
     validation_targets,
 )
-from xyt_core.bench_time import BenchTiming  # noqa: E402
-from xyt_core.drift import design_reanchor, estimate_reanchor  # noqa: E402
-from xyt_core.extended_model import (  # noqa: E402
-    ClassicalData,
-    classical_extended_trajectory,
-    select_model,
-)
-from xyt_core.identification import identify_classical  # noqa: E402
-from xyt_core.kinematics import joints_for_image_point  # noqa: E402
-from xyt_core.uncertainty import (  # noqa: E402
+from xyt_core.design.bench_time import BenchTiming  # noqa: E402
+from xyt_core.identification.extended_fit import ClassicalData  # noqa: E402
+from xyt_core.identification.extended_model import classical_extended_trajectory  # noqa: E402
+from xyt_core.identification.extended_selection import select_model  # noqa: E402
+from xyt_core.identification.solver import identify_classical  # noqa: E402
+from xyt_core.model.kinematics import joints_for_image_point  # noqa: E402
+from xyt_core.model.uncertainty import (  # noqa: E402
     Repeatability,
     classical_covariance_with_scale,
     extended_image_covariance,
@@ -55,6 +52,8 @@ from xyt_core.uncertainty import (  # noqa: E402
     radial_sigma,
     scale_sigma,
 )
+from xyt_core.protocol.drift import design_reanchor, estimate_reanchor  # noqa: E402
+from xyt_core.protocol.session import SessionSettings  # noqa: E402
 from xyt_sim.budget import load_budget  # noqa: E402
 from xyt_sim.errors import realise  # noqa: E402
 
@@ -84,7 +83,7 @@ def _ratio(sim, cov_fn, joints_fn, targets, thetas, lam):
 def main() -> None:
     out: dict = {"budget": "bench", "seeds": {}}
     targets, thetas = validation_targets()
-    rep = Repeatability()
+    rep = Repeatability.from_settings(SessionSettings())
     for seed in (1, 2, 3):
         t0 = time.perf_counter()
         sim = bench(seed)

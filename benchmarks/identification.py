@@ -48,20 +48,12 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ros2_ws/src/xyt_core"))
 
-from xyt_core.identification import (  # noqa: E402
+from xyt_core.identification.solver import (  # noqa: E402
     identify_classical,
     identify_self_calibration,
 )
-from xyt_core.kinematics import (  # noqa: E402
-    PAPER_CAMERA,
-    PAPER_CLASSICAL_KINEMATICS,
-    PAPER_SELF_CALIBRATION,
-)
-from xyt_core.synthetic import (  # noqa: E402
-    PAPER_NOISE,
-    classical_dataset,
-    self_calibration_dataset,
-)
+from xyt_core.model.paper import PAPER_CAMERA, PAPER_CLASSICAL_KINEMATICS, PAPER_SELF_CALIBRATION  # noqa: E402
+from xyt_core.protocol.synthetic import PAPER_NOISE, classical_dataset, self_calibration_dataset  # noqa: E402
 
 FAILURE_SIGMAS = 5.0
 UNIT = {

@@ -26,8 +26,8 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from xyt_core.bench_time import BenchTiming
-from xyt_core.dataset import read_dataset
+from xyt_core.design.bench_time import BenchTiming
+from xyt_core.records.dataset import read_dataset
 
 LATENCY = re.compile(r"(\w[\w ]*?) (\d+) ms \(max (\d+), n=(\d+)\)")
 

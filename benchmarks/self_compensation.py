@@ -36,23 +36,13 @@ for _p in ("ros2_ws/src/xyt_core", "ros2_ws/src/xyt_sim", "ros2_ws/src/xyt_core/
     sys.path.insert(0, str(ROOT / _p))
 
 from sim_bench_data import CENTROID_SIGMA_PX, SimRig, bench  # noqa: E402
-from xyt_core.calibration_store import CalibrationStore  # noqa: E402
-from xyt_core.session import (  # noqa: E402
-    CalibrationSession,
-    CalibrationState,
-    IdentificationRunner,
-    SessionSettings,
-)
-from xyt_core.session_runs import (  # noqa: E402
-    ClassicalRequest,
-    ScaleRequest,
-    SelfRequest,
-    ValidateRequest,
-    run_classical,
-    run_scale,
-    run_self,
-    run_validate,
-)
+from xyt_core.protocol.run_classical import ClassicalRequest, run_classical  # noqa: E402
+from xyt_core.protocol.run_scale import ScaleRequest, run_scale  # noqa: E402
+from xyt_core.protocol.run_self import SelfRequest, run_self  # noqa: E402
+from xyt_core.protocol.run_validate import ValidateRequest, run_validate  # noqa: E402
+from xyt_core.protocol.session import CalibrationSession, IdentificationRunner, SessionSettings  # noqa: E402
+from xyt_core.protocol.state import CalibrationState  # noqa: E402
+from xyt_core.records.store import CalibrationStore  # noqa: E402
 
 
 def predicted_over_measured(summary) -> float:

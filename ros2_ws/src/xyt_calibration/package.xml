@@ -10,6 +10,7 @@
   <exec_depend>xyt_bags</exec_depend>
   <exec_depend>xyt_common</exec_depend>
   <exec_depend>xyt_core</exec_depend>
+  <exec_depend>xyt_sim</exec_depend>
   <exec_depend>xyt_driver</exec_depend>
   <exec_depend>xyt_interfaces</exec_depend>
   <exec_depend>xyt_vision</exec_depend>
@@ -24,7 +25,6 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 
-  <test_depend>xyt_sim</test_depend>
   <test_depend>xyt_testing</test_depend>
   <test_depend>builtin_interfaces</test_depend>
   <test_depend>python3-pytest</test_depend>

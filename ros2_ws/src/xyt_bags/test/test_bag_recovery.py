@@ -29,7 +29,7 @@ from xyt_bags.bag import (
 )
 from xyt_bags.bag_dataset import read_session, reidentify_from_bag, write_session_bag
 from xyt_bags.bag_recovery import MCAP_MAGIC, scan_mcap
-from xyt_core.dataset import read_dataset
+from xyt_core.records.dataset import read_dataset
 
 HERE = Path(__file__).resolve().parent
 FUZZ = settings(  # bounded: 200 examples per property, no per-example deadline
@@ -278,8 +278,8 @@ def test_a_corrupt_chunk_in_the_middle_is_skipped(tmp_path):
 
 def test_identify_works_on_a_killed_session(tmp_path):
     """read_session / reidentify_from_bag (self_calib --bag, Identify) on a killed bag."""
-    from xyt_core.identification import identify_self_calibration
-    from xyt_core.synthetic import self_calibration_dataset
+    from xyt_core.identification.solver import identify_self_calibration
+    from xyt_core.protocol.synthetic import self_calibration_dataset
 
     syn = self_calibration_dataset(seed=5)
     csv = read_dataset(syn.write_csv(tmp_path / "self.csv"))

@@ -1,11 +1,11 @@
 """A recorded session's measurements and calibration, from and to a bag (no ROS import).
 
 - `measurements_from_bag(path)`: the ``/xyt_calibration/measurements`` messages
-  as the `xyt_core.dataset.Dataset` that `read_dataset` returns for the
+  as the `xyt_core.records.dataset.Dataset` that `read_dataset` returns for the
   session's CSV file (same columns, SI units, NaN where a value is absent).
 - `calibration_from_bag(path)`: the last calibration published on
   ``/xyt_calibration/calibration`` (the live result) as a
-  `xyt_core.calibration_store.Calibration`, with the recording metadata
+  `xyt_core.records.calibration.Calibration`, with the recording metadata
   (seed, ...) in its ``extra``.
 - `read_session(path)`: both, with the bag's metadata.
 - `reidentify_from_bag(path, seed)`: the science core's identification re-run
@@ -29,8 +29,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from xyt_common.calibration_msg import calibration_from_msg
-from xyt_core.calibration_store import METHODS, Calibration
-from xyt_core.dataset import FORMAT_VERSION, UNITS, Dataset
+from xyt_core.records.calibration import Calibration
+from xyt_core.records.calibration_checks import METHODS
+from xyt_core.records.dataset import FORMAT_VERSION, UNITS, Dataset
 
 from .bag import (
     BagError,
@@ -43,7 +44,7 @@ from .bag import (
 )
 
 if TYPE_CHECKING:
-    from xyt_core.identification import IdentificationResult
+    from xyt_core.identification.result import IdentificationResult
 
 __all__ = [
     "CALIBRATION_TOPIC",
@@ -144,7 +145,7 @@ def _dataset(
 def calibration_from_message(
     msg: Any, *, extra: Mapping[str, Any] | None = None, source: str = ""
 ) -> Calibration:
-    """A Calibration message (rosbags or rclpy object) -> `calibration_store.Calibration`.
+    """A Calibration message (rosbags or rclpy object) -> a `Calibration` record.
 
     The conversion is `xyt_common.calibration_msg.calibration_from_msg`; a
     message that is no physical calibration is a BagError of this bag.
@@ -301,8 +302,8 @@ def reidentify_from_bag(
     the same seed reproduces the live result. Raises `BagError` when the bag does
     not say what to identify, `DatasetError` when the samples cannot be used.
     """
-    from xyt_core.identification import identify_classical, identify_self_calibration
-    from xyt_core.servo import servoed_joints
+    from xyt_core.identification.solver import identify_classical, identify_self_calibration
+    from xyt_core.protocol.servo import servoed_joints
 
     if session is None:  # (a caller that read it already, e.g. for its recovery, passes it)
         session = read_session(path)
@@ -387,7 +388,7 @@ def measurement_message(dataset: Dataset, i: int, typestore: Any = None) -> Any:
 
 
 def calibration_message(cal: Calibration, typestore: Any = None, stamp_ns: int = 0) -> Any:
-    """A `calibration_store.Calibration` as an ``xyt_interfaces/msg/Calibration``."""
+    """A `xyt_core.records.calibration.Calibration` as an ``xyt_interfaces/msg/Calibration``."""
     return default_message(
         CALIBRATION_TYPE,
         typestore,

@@ -35,7 +35,7 @@ def kill9_session(
     from xyt_calibration.sim_graph import SimGraph
     from xyt_common.rclpy_fixes import SafeActionClient, Spinner
     from xyt_common.requests import send_goal
-    from xyt_core.dataset import read_dataset
+    from xyt_core.records.dataset import read_dataset
     from xyt_interfaces.action import SelfCalibrate
     from xyt_interfaces.msg import Measurement
     from xyt_testing.ros import RosHarness, wait_for

@@ -19,7 +19,8 @@ import pytest
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
 from xyt_bags.bag_dataset import write_session_bag  # noqa: E402
-from xyt_core.calibration_store import Calibration, CalibrationError  # noqa: E402
+from xyt_core.records.calibration import Calibration  # noqa: E402
+from xyt_core.records.calibration_checks import CalibrationError  # noqa: E402
 from xyt_interfaces.srv import GetCalibration, Identify, LoadCalibration  # noqa: E402
 from xyt_testing.bad_input import (  # noqa: E402
     SECRET,

@@ -10,7 +10,7 @@ minutes; identified parameters are checked against the simulator's truth within
 Truth of u0, v0: the encoders lead the platform by half the backlash in the
 direction of motion and every pose is approached moving +X, +Y, so the classical
 image offset includes that constant; it is compared with the encoder-frame
-truth (`demo.encoder_frame_truth`), the other parameters with the raw truth.
+truth (`xyt_sim.truth.encoder_frame_truth`), the other parameters with the raw truth.
 """
 
 from __future__ import annotations
@@ -43,12 +43,10 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
-from xyt_calibration.demo import encoder_frame_truth, read_truth  # noqa: E402
+from xyt_calibration.demo import read_truth  # noqa: E402
 from xyt_calibration.self_calib import CalibrationClient  # noqa: E402
 from xyt_calibration.sim_graph import SimGraph  # noqa: E402
-from xyt_core.calibration_store import read_calibration, write_calibration  # noqa: E402
-from xyt_core.dataset import read_dataset  # noqa: E402
-from xyt_core.kinematics import (  # noqa: E402
+from xyt_core.model.kinematics import (
     CameraParameters,
     KinematicParameters,
     image_to_robot,
@@ -56,6 +54,8 @@ from xyt_core.kinematics import (  # noqa: E402
     robot_to_image,
     tool_tip_position,
 )
+from xyt_core.records.calibration import read_calibration, write_calibration  # noqa: E402
+from xyt_core.records.dataset import read_dataset  # noqa: E402
 from xyt_interfaces.msg import Calibration as CalibrationMsg  # noqa: E402
 from xyt_interfaces.msg import Measurement  # noqa: E402
 from xyt_interfaces.srv import (  # noqa: E402
@@ -66,6 +66,7 @@ from xyt_interfaces.srv import (  # noqa: E402
     LoadCalibration,
     SaveCalibration,
 )
+from xyt_sim.truth import encoder_frame_truth  # noqa: E402
 from xyt_testing.ros import RosHarness, wait_for  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]

@@ -8,19 +8,13 @@ import sys
 from pathlib import Path
 
 import xyt_calibration
-from xyt_core.calibration_store import (
-    Calibration,
-    CalibrationStore,
-    read_calibration,
-    write_calibration,
-)
-from xyt_core.kinematics import (
-    PAPER_CAMERA,
-    JointLimits,
-)
-from xyt_core.urdf import (
+from xyt_core.model.kinematics import JointLimits
+from xyt_core.model.paper import PAPER_CAMERA
+from xyt_core.model.urdf import (
     calibration_urdf,
 )
+from xyt_core.records.calibration import Calibration, read_calibration, write_calibration
+from xyt_core.records.store import CalibrationStore
 
 
 def _classical(gamma: float, length: float, tau: float) -> Calibration:

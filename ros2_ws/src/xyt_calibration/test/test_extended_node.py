@@ -20,7 +20,7 @@ pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts
 
 from action_msgs.msg import GoalStatus  # noqa: E402
 from calibration_graph import calibration_graph, data_params  # noqa: E402
-from xyt_core.calibration_store import read_calibration, write_calibration  # noqa: E402
+from xyt_core.records.calibration import read_calibration, write_calibration  # noqa: E402
 from xyt_interfaces.srv import (  # noqa: E402
     ForwardKinematics,
     InverseKinematics,

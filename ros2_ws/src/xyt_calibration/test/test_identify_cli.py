@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from xyt_calibration.identify_cli import main
-from xyt_core.dataset import DatasetWriter
-from xyt_core.synthetic import classical_dataset, self_calibration_dataset
+from xyt_core.protocol.synthetic import classical_dataset, self_calibration_dataset
+from xyt_core.records.dataset import DatasetWriter
 
 PKG = Path(__file__).resolve().parents[1]
 

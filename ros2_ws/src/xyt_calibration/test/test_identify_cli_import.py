@@ -5,13 +5,13 @@ import json
 import numpy as np
 import pytest
 from xyt_calibration.identify_cli import main
-from xyt_core.dataset import (
+from xyt_core.model.paper import PAPER_CLASSICAL_KINEMATICS, PAPER_SELF_CALIBRATION
+from xyt_core.protocol.synthetic import classical_dataset, self_calibration_dataset
+from xyt_core.records.dataset import (
     DatasetError,
     read_dataset,
     rows_for_method,
 )
-from xyt_core.kinematics import PAPER_CLASSICAL_KINEMATICS, PAPER_SELF_CALIBRATION
-from xyt_core.synthetic import classical_dataset, self_calibration_dataset
 
 
 def bench_csv(path, header, rows, metadata="", newline="\n", bom=False):

@@ -16,7 +16,7 @@ pytest.importorskip("rclpy")
 
 from action_msgs.msg import GoalStatus  # noqa: E402
 from xyt_calibration.dataset_identify import MAX_SERVICE_ROWS  # noqa: E402
-from xyt_core.synthetic import classical_dataset  # noqa: E402
+from xyt_core.protocol.synthetic import classical_dataset  # noqa: E402
 from xyt_interfaces.action import IdentifyDataset  # noqa: E402
 from xyt_interfaces.srv import GetCalibration, Identify  # noqa: E402
 from xyt_testing.ros import NodeProcess, RosHarness, wait_for, wait_future  # noqa: E402

@@ -14,26 +14,29 @@ import math
 import numpy as np
 import pytest
 from xyt_calibration.dataset_identify import IdentifyRequest, identify_dataset
-from xyt_core.calibration_store import Calibration, CalibrationStore
-from xyt_core.data_roots import DataRoots
-from xyt_core.dataset import DatasetWriter
-from xyt_core.extended_model import classical_extended_trajectory
-from xyt_core.identification import identify_classical
-from xyt_core.kinematics import (
+from xyt_core.identification.extended_model import classical_extended_trajectory
+from xyt_core.identification.solver import identify_classical
+from xyt_core.model.kinematics import (
     CameraParameters,
     KinematicParameters,
     robot_to_image,
     tool_tip_position,
 )
-from xyt_core.session import CalibrationState, IdentificationRunner
-from xyt_core.session_runs import CENTROID_SIGMA_KEY, classical_model_for
-from xyt_core.uncertainty import (
+from xyt_core.model.prediction import predict_tool_tip
+from xyt_core.model.uncertainty import (
     MODEL_ERROR_KEY,
     Repeatability,
     model_error_of,
     model_error_px,
-    predict_tool_tip,
 )
+from xyt_core.protocol.run_classical import classical_model_for
+from xyt_core.protocol.run_common import CENTROID_SIGMA_KEY
+from xyt_core.protocol.session import IdentificationRunner
+from xyt_core.protocol.state import CalibrationState
+from xyt_core.records.calibration import Calibration
+from xyt_core.records.data_roots import DataRoots
+from xyt_core.records.dataset import DatasetWriter
+from xyt_core.records.store import CalibrationStore
 from xyt_sim.budget import load_budget
 from xyt_sim.chain import Geometry, tool_tip
 from xyt_sim.errors import realise
@@ -177,7 +180,7 @@ def _cli(capsys, *argv: str) -> tuple[int, str, str]:
 def test_identify_cli_selects_the_extended_model_and_beats_plain_on_truth(dataset, capsys):
     import json
 
-    from xyt_core.extended_model import ExtendedModel
+    from xyt_core.identification.extended_model import ExtendedModel
 
     sessions, _ = dataset
     path = str(sessions / "with-scale.csv")

@@ -18,15 +18,14 @@ from xyt_calibration.markers import (
     validation_points_in_base,
     validation_specs,
 )
-from xyt_core.iso9283 import iso9283_summary
-from xyt_core.kinematics import (
-    PAPER_CAMERA,
-    PAPER_SELF_CALIBRATION,
+from xyt_core.model.iso9283 import iso9283_summary
+from xyt_core.model.kinematics import (
     image_to_robot,
     joints_for_tool_tip,
     robot_to_image,
     tool_tip_position,
 )
+from xyt_core.model.paper import PAPER_CAMERA, PAPER_SELF_CALIBRATION
 
 
 def _by_ns(specs):

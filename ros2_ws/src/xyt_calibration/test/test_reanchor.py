@@ -29,12 +29,12 @@ from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Temperature  # noqa: E402
-from xyt_core.dataset import read_dataset  # noqa: E402
-from xyt_core.drift import (  # noqa: E402
+from xyt_core.protocol.drift import (  # noqa: E402
     REANCHOR_NOISE,
     measurement_covariance_px2,
     shift_covariance_px2,
 )
+from xyt_core.records.dataset import read_dataset  # noqa: E402
 from xyt_interfaces.msg import DriftEstimate  # noqa: E402
 from xyt_interfaces.srv import ForwardKinematics, GetCalibration  # noqa: E402
 from xyt_testing.wait import wait_for  # noqa: E402

@@ -24,8 +24,8 @@ from xyt_bags.bag_dataset import (  # noqa: E402
     read_session,
     reidentify_from_bag,
 )
-from xyt_core.identification import identify_self_calibration  # noqa: E402
-from xyt_core.synthetic import self_calibration_dataset  # noqa: E402
+from xyt_core.identification.solver import identify_self_calibration  # noqa: E402
+from xyt_core.protocol.synthetic import self_calibration_dataset  # noqa: E402
 from xyt_interfaces.msg import Calibration, Measurement  # noqa: E402
 from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
 

@@ -20,8 +20,8 @@ pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts
 from action_msgs.msg import GoalStatus  # noqa: E402
 from calibration_graph import assert_matches_truth, calibration_graph, data_params  # noqa: E402
 from xyt_calibration.demo import read_truth  # noqa: E402
-from xyt_core.dataset import DatasetWriter, read_dataset  # noqa: E402
-from xyt_core.sequences import self_calibration_poses  # noqa: E402
+from xyt_core.protocol.sequences import self_calibration_poses  # noqa: E402
+from xyt_core.records.dataset import DatasetWriter, read_dataset  # noqa: E402
 from xyt_testing.ros import wait_for, wait_future, wait_result  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]

@@ -25,9 +25,10 @@ from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
-from xyt_core.calibration_store import Calibration, CalibrationStore  # noqa: E402
-from xyt_core.kinematics import tool_tip_position  # noqa: E402
-from xyt_core.urdf import DRIVER_LIMITS, NOMINAL_KINEMATICS, calibration_urdf  # noqa: E402
+from xyt_core.model.kinematics import tool_tip_position  # noqa: E402
+from xyt_core.model.urdf import DRIVER_LIMITS, NOMINAL_KINEMATICS, calibration_urdf  # noqa: E402
+from xyt_core.records.calibration import Calibration  # noqa: E402
+from xyt_core.records.store import CalibrationStore  # noqa: E402
 from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
 
 yourdfpy = pytest.importorskip("yourdfpy")

@@ -22,7 +22,7 @@ from xyt_calibration.self_calib import (  # noqa: E402
     describe_result,
     parse,
 )
-from xyt_core.dataset import read_dataset  # noqa: E402
+from xyt_core.records.dataset import read_dataset  # noqa: E402
 
 
 class _FakeClient:

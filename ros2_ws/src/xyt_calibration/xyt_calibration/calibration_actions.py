@@ -1,6 +1,6 @@
 """calibration_node's actions, as a mixin of the node: thin adapters over the sessions.
 
-Each action callback turns its goal into a request of `xyt_core.session_runs`, the
+Each action callback turns its goal into a request of `xyt_core.protocol.run_common`, the
 session's progress events into feedback and its outcome (or the partial result of
 a failure: what was collected stays in the dataset, and the result says where)
 into the result. One sequence runs at a time, each in its session bag
@@ -15,32 +15,20 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from xyt_core.drift import DRIFT_COMPONENTS, DriftObservation
-from xyt_core.errors import MESSAGE_LIMIT, bounded
-from xyt_core.kinematics import UnreachableError, image_to_robot
-from xyt_core.procedures import Cancelled, ProcedureError, UnidirectionalRig, measure_found
-from xyt_core.resume import ResumeError, read_resume_dataset
-from xyt_core.session import (
-    CalibrationSession,
-    ProgressEvent,
-    Refused,
-    SessionSettings,
-    camera_of,
-    utc_slug,
-)
-from xyt_core.session_reanchor import ReanchorRequest, run_reanchor
-from xyt_core.session_runs import (
-    ClassicalRequest,
-    ScaleRequest,
-    SelfRequest,
-    ValidateRequest,
-    run_classical,
-    run_scale,
-    run_self,
-    run_validate,
-    target_sigma_pairs,
-)
-from xyt_core.synthetic import SELF_CALIBRATION_POSES
+from xyt_core.model.kinematics import UnreachableError, image_to_robot
+from xyt_core.model.paper import SELF_CALIBRATION_POSES
+from xyt_core.protocol.drift import DRIFT_COMPONENTS, DriftObservation
+from xyt_core.protocol.resume import ResumeError, read_resume_dataset
+from xyt_core.protocol.rig import Cancelled, ProcedureError, UnidirectionalRig, measure_found
+from xyt_core.protocol.run_classical import ClassicalRequest, run_classical
+from xyt_core.protocol.run_common import target_sigma_pairs
+from xyt_core.protocol.run_reanchor import ReanchorRequest, run_reanchor
+from xyt_core.protocol.run_scale import ScaleRequest, run_scale
+from xyt_core.protocol.run_self import SelfRequest, run_self
+from xyt_core.protocol.run_validate import ValidateRequest, run_validate
+from xyt_core.protocol.session import CalibrationSession, ProgressEvent, SessionSettings, utc_slug
+from xyt_core.protocol.state import Refused, camera_of
+from xyt_core.records.text import MESSAGE_LIMIT, bounded
 from xyt_interfaces.action import (
     CalibrateScale,
     ClassicalCalibrate,
@@ -485,7 +473,7 @@ def _design_feedback(feedback: Any, e: ProgressEvent) -> None:
 
 
 def _bench_result(result: Any, bench: Any) -> None:
-    """A run's `session_runs.BenchRecord` in a SelfCalibrate / ClassicalCalibrate result."""
+    """A run's `run_common.BenchRecord` in a SelfCalibrate / ClassicalCalibrate result."""
     result.predicted_names = list(bench.predicted_sigma)
     result.predicted_sigma = [float(v) for v in bench.predicted_sigma.values()]
     result.predicted_bench_s = float(bench.predicted_bench_s)

@@ -3,8 +3,9 @@
 `Inputs` buffers ``/xyt/centroid`` and ``/xyt/joint_states`` on the node's side node
 (a light single-threaded one: on the node's executor they would delay every action
 and service answer). `Driver` holds the clients of the driver (``/xyt/move_joints``,
-``/xyt/stop``, ``/xyt/controller_info``). `RosRig` is `xyt_core.procedures.Rig` on
-the graph: moves through MoveJoints goals, centroids only from frames stamped after
+``/xyt/stop``, ``/xyt/controller_info``). `RosRig` is the procedures' rig on the graph
+(``xyt_core.protocol.rig``: a `PipelinedRig` and a `BenchClock`): moves through
+MoveJoints goals, centroids only from frames stamped after
 the move that preceded them had settled (the driver's ``MoveJoints.Result.settled_at``:
 frames taken while its result travelled back count, no extra wait). With ``pipeline``
 (and a camera that publishes ``/camera/camera_info`` with each image's header) the rig
@@ -32,10 +33,10 @@ from std_srvs.srv import Trigger
 from xyt_common import requests
 from xyt_common.guard import guard_subscription
 from xyt_common.rclpy_fixes import SafeActionClient
-from xyt_core.bench_time import LatencyLog
-from xyt_core.kinematics import JointLimits
-from xyt_core.names import JOINT_NAMES
-from xyt_core.procedures import (
+from xyt_core.design.bench_time import LatencyLog
+from xyt_core.model.kinematics import JointLimits
+from xyt_core.model.names import JOINT_NAMES
+from xyt_core.protocol.rig import (
     Cancelled,
     CentroidSample,
     Joints,
@@ -255,18 +256,20 @@ class Driver:
 
 
 class RosRig:
-    """`procedures.Rig` on the graph: MoveJoints goals and settled-frame centroids.
+    """`rig.PipelinedRig` and `rig.BenchClock` on the graph: MoveJoints goals and
+    settled-frame centroids (``xyt_core.protocol.rig``).
 
     `p` is the node's parameter dict (read when used: move_timeout, vision_timeout,
     service_timeout, settle_margin, frames_per_sample, pipeline). A frame counts when
     stamped after the last move's ``settled_at`` (+ settle_margin); a driver that leaves
     it 0, or a stamp before the goal was sent (another clock), falls back to when the
     result arrived. `bench_span_s()`: node-clock seconds from the first move's goal
-    to the last frame used (issue 13's bench time), from `start_joints` (the readings
+    to the last frame used (the bench time of an optimal design), from `start_joints`
+    (the readings
     when the first goal went out). `latency`: where each pose's time went (node clock;
     `LatencyLog`).
 
-    Pipelining (`pipeline`, `capture`, `resolve`: `procedures.Rig`) is on when the
+    Pipelining (`pipeline`, `capture`, `resolve`: `rig.PipelinedRig`) is on when the
     parameter says so and the camera has published a CameraInfo (else the sequential
     `measure`): a camera without ``/camera/camera_info`` keeps today's path.
     """

@@ -13,8 +13,8 @@ Services: ``identify``, ``get_calibration``, ``load_calibration``,
 ``save_calibration``, ``forward_kinematics``, ``inverse_kinematics``
 (`calibration_services`). Topics: `calibration_outputs`.
 
-The node is wiring: the runs are `xyt_core.session_runs` on a ROS-free
-`xyt_core.session.CalibrationSession`; each action callback here turns the goal into
+The node is wiring: the runs are `xyt_core.protocol.run_common` on a ROS-free
+`xyt_core.protocol.session.CalibrationSession`; each action callback here turns the goal into
 the run's request, the session's progress into feedback and its outcome (or the
 partial result of a failure) into the result. The rig (`calibration_io.RosRig`) moves
 through the driver's ``/xyt/move_joints`` action and takes centroids from
@@ -38,12 +38,11 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Temperature
 from xyt_common.guard import guard_cancel, guard_execute, guard_goal, guard_service
 from xyt_common.rclpy_fixes import SafeActionServer, SideNode
-from xyt_core.calibration_store import CalibrationFileError, CalibrationStore
-from xyt_core.data_roots import DataRoots
-from xyt_core.session import (
-    CalibrationState,
-    IdentificationRunner,
-)
+from xyt_core.protocol.session import IdentificationRunner
+from xyt_core.protocol.state import CalibrationState
+from xyt_core.records.calibration import CalibrationFileError
+from xyt_core.records.data_roots import DataRoots
+from xyt_core.records.store import CalibrationStore
 from xyt_interfaces.action import (
     CalibrateScale,
     ClassicalCalibrate,

@@ -4,7 +4,7 @@ markers and diagnostics; `Outputs` is also the sessions' `SessionEvents`.
 ``/xyt_calibration/measurements`` (every sample, as collected),
 ``/xyt_calibration/calibration`` (the active calibration, latched),
 ``/robot_description`` (the stage's URDF with the active calibration's geometry,
-std_msgs/String, latched, as robot_state_publisher reads it; `xyt_core.urdf`),
+std_msgs/String, latched, as robot_state_publisher reads it; `xyt_core.model.urdf`),
 ``/xyt_calibration/markers`` (visualization_msgs/MarkerArray in ``base_link``, m;
 built only while someone subscribes; `xyt_calibration.markers`), ``/diagnostics``,
 ``/xyt_calibration/drift`` (xyt_interfaces/DriftEstimate per re-anchor, the history latched).
@@ -26,11 +26,17 @@ from rclpy.time import Time
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 from xyt_common.calibration_msg import calibration_to_msg
-from xyt_core.calibration_store import Calibration
-from xyt_core.drift import DRIFT_COMPONENTS, length_and_sigma
-from xyt_core.kinematics import CameraParameters, JointLimits, image_to_robot, tool_tip_position
-from xyt_core.session import CalibrationState, SessionEvents, camera_of, kinematics_of
-from xyt_core.urdf import DRIVER_LIMITS, calibration_urdf
+from xyt_core.model.kinematics import (
+    CameraParameters,
+    JointLimits,
+    image_to_robot,
+    tool_tip_position,
+)
+from xyt_core.model.urdf import DRIVER_LIMITS, calibration_urdf
+from xyt_core.protocol.drift import DRIFT_COMPONENTS, length_and_sigma
+from xyt_core.protocol.session import SessionEvents
+from xyt_core.protocol.state import CalibrationState, camera_of, kinematics_of
+from xyt_core.records.calibration import Calibration
 from xyt_interfaces.msg import Calibration as CalibrationMsg
 from xyt_interfaces.msg import DriftEstimate, Measurement
 

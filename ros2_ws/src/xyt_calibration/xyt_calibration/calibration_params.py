@@ -7,9 +7,9 @@ from pathlib import Path
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
-from xyt_core.bench_time import MOVE_OVERHEAD_S
-from xyt_core.calibration_store import DEFAULT_DIRECTORY
-from xyt_core.errors import bounded
+from xyt_core.design.bench_time import MOVE_OVERHEAD_S
+from xyt_core.records.store import DEFAULT_DIRECTORY
+from xyt_core.records.text import bounded
 
 # name -> (default, description, minimum or None); validated on start and on set
 PARAMETERS: dict[str, tuple[Any, str, float | None]] = {
@@ -97,8 +97,8 @@ PARAMETERS: dict[str, tuple[Any, str, float | None]] = {
     "error_model": (
         "plain",
         "'plain' or 'extended': a classical calibration also selects the extended error model "
-        "(xyt_core.extended_model) and Validate places its points through it (IK, FK and "
-        "MoveToolTip use a calibration's extended model whenever it has one)",
+        "(xyt_core.identification.extended_model) and Validate places its points through it "
+        "(IK, FK and MoveToolTip use a calibration's extended model whenever it has one)",
         None,
     ),
     "repeatability_linear": (

@@ -14,16 +14,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from xyt_core.calibration_store import (
-    Calibration,
-    CalibrationError,
-    calibration_yaml,
-    read_calibration,
-)
-from xyt_core.data_roots import DataPathError
-from xyt_core.errors import bounded, bounded_path
-from xyt_core.kinematics import JointLimits, UnreachableError
-from xyt_core.uncertainty import Repeatability, ToolTipPrediction, predict_joints, predict_tool_tip
+from xyt_core.model.kinematics import JointLimits, UnreachableError
+from xyt_core.model.prediction import ToolTipPrediction, predict_joints, predict_tool_tip
+from xyt_core.model.uncertainty import Repeatability
+from xyt_core.records.calibration import Calibration, calibration_yaml, read_calibration
+from xyt_core.records.calibration_checks import CalibrationError
+from xyt_core.records.data_roots import DataPathError
+from xyt_core.records.text import bounded, bounded_path
 from xyt_interfaces.srv import (
     ForwardKinematics,
     GetCalibration,
@@ -56,7 +53,7 @@ def out_of_range(**values: float) -> str:
 
 def repeatability(p: dict[str, Any]) -> Repeatability:
     """The positioning repeatability of the node's parameters (predicted covariances)."""
-    return Repeatability(p["repeatability_linear"], p["repeatability_rotary"])
+    return Repeatability.from_settings(p)
 
 
 def tool_tip_joints(

@@ -14,16 +14,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from xyt_core.calibration_store import Calibration, CalibrationError
-from xyt_core.data_roots import DataPathError, DataRoots
-from xyt_core.dataset import DatasetError, read_dataset, rows_for_method
-from xyt_core.errors import bounded, bounded_path
-from xyt_core.identification import identify_classical, identify_self_calibration
-from xyt_core.procedures import Cancelled, ProcedureError
-from xyt_core.servo import servoed_joints
-from xyt_core.session import MODEL_METHODS, CalibrationState, IdentificationRunner
-from xyt_core.session_runs import classical_model_for, dataset_centroid_sigma, summary_line
-from xyt_core.uncertainty import Repeatability
+from xyt_core.identification.solver import identify_classical, identify_self_calibration
+from xyt_core.model.uncertainty import Repeatability
+from xyt_core.protocol.rig import Cancelled, ProcedureError
+from xyt_core.protocol.run_classical import classical_model_for
+from xyt_core.protocol.run_common import dataset_centroid_sigma, summary_line
+from xyt_core.protocol.servo import servoed_joints
+from xyt_core.protocol.session import IdentificationRunner
+from xyt_core.protocol.state import MODEL_METHODS, CalibrationState
+from xyt_core.records.calibration import Calibration
+from xyt_core.records.calibration_checks import CalibrationError
+from xyt_core.records.data_roots import DataPathError, DataRoots
+from xyt_core.records.dataset import DatasetError, read_dataset, rows_for_method
+from xyt_core.records.text import bounded, bounded_path
 
 #: largest session bag `Identify` reads (all its files together) [bytes]
 MAX_BAG_BYTES = 1 << 30
@@ -164,7 +167,7 @@ def identify_dataset(
 
     Every value is checked (finite, L > 0, lambda > 0, ...) before anything is stored or
     applied; a result the data do not determine is reported, never made active. A classical
-    identification is finished as ClassicalCalibrate's (``session_runs.classical_model_for``):
+    identification is finished as ClassicalCalibrate's (``run_classical.classical_model_for``):
     λ's σ in the covariance (7 names) when known, with `error_model` "extended" the
     extended model selected on the same measurements, and the model error when the dataset
     records its centroid σ (`repeatability`: the node's, for it).

@@ -31,22 +31,18 @@ from typing import Any
 
 import numpy as np
 from xyt_common.ros_domain import claim_domain_id
+from xyt_core.model.paper import (
+    CLASSICAL_MEASUREMENTS,
+    PAPER_AP_UM,
+    PAPER_CAMERA,
+    PAPER_FIGURES,
+    PAPER_RP_UM,
+    SELF_CALIBRATION_POSES,
+    SELF_CALIBRATION_STEP_RAD,
+)
+from xyt_core.model.parameters import PARAMETERS
+from xyt_sim.truth import encoder_frame_truth
 
-#: Paper figures (Tables II, III; §III-A; Figs. 11, 12) for the printed tables.
-PAPER = {
-    "self": {"gamma": -0.0096, "length": 86.9e-6, "tau": 4.310},
-    "classical": {
-        "gamma": -0.006,
-        "length": 17.027e-6,
-        "tau": 2.530,
-        "zeta": -0.025,
-        "u0": 841.093,
-        "v0": 157.548,
-    },
-    "scale": 0.9379e-6,
-    "AP_um": {"self": 3.0, "classical": 5.0},
-    "RP_um": {"self": 0.8, "classical": 0.5},
-}
 TRUTH_PARAMETERS = {
     "sim_stage": {
         "true_gamma": "gamma",
@@ -174,31 +170,11 @@ def read_truth(node: Any, timeout: float = 10.0) -> dict[str, float]:
     return truth
 
 
-def encoder_frame_truth(truth: dict[str, float]) -> dict[str, float]:
-    """u0, v0 of the model the encoders see: readings lead the platform by (b/2, b/2)."""
-    from xyt_core.kinematics import image_rotation
-
-    half = 0.5 * truth.get("backlash", 0.0)
-    # w = (1/lambda) R (p_reading - (b/2, b/2)) + w0  =>  w0_enc = w0 - (1/lambda) R (b/2, b/2)
-    shift = image_rotation(truth["zeta"]) @ np.array([half, half]) / truth["scale"]
-    out = dict(truth)
-    out["u0"] = truth["u0"] - float(shift[0])
-    out["v0"] = truth["v0"] - float(shift[1])
-    return out
-
-
 # -- tables ------------------------------------------------------------------------------------
 
 
-_UNITS = {
-    "gamma": ("deg", math.degrees(1.0), 4),
-    "length": ("µm", 1e6, 3),
-    "tau": ("deg", math.degrees(1.0), 3),
-    "zeta": ("deg", math.degrees(1.0), 4),
-    "u0": ("px", 1.0, 3),
-    "v0": ("px", 1.0, 3),
-    "scale": ("µm/px", 1e6, 5),
-}
+#: digits shown of each parameter (units and scales: xyt_core.model.parameters)
+_DIGITS = {"gamma": 4, "length": 3, "tau": 3, "zeta": 4, "u0": 3, "v0": 3, "scale": 5}
 
 
 def parameter_rows(
@@ -207,12 +183,12 @@ def parameter_rows(
     """Rows: parameter, identified ± σ, truth, error/σ (encoder-frame truth), paper."""
     rows = []
     for i, name in enumerate(msg.parameter_names):
-        unit, f, d = _UNITS[name]
+        unit, f, d = PARAMETERS[name].display_unit, PARAMETERS[name].display_factor, _DIGITS[name]
         value, sigma = getattr(msg, name), msg.std_dev[i]
         true = truth.get(name, math.nan)
         z = (value - true) / sigma if sigma > 0 else math.nan
         z_enc = (value - encoder.get(name, true)) / sigma if sigma > 0 else math.nan
-        paper = PAPER[method].get(name, math.nan)
+        paper = PAPER_FIGURES[method].get(name, math.nan)
         ztext = f"{z:+.2f}"
         if name in ("u0", "v0"):
             ztext += f" ({z_enc:+.2f} enc.)"
@@ -242,12 +218,12 @@ def format_table(header: list[str], rows: list[list[str]]) -> str:
 def combined_report(root: Path, truth: dict[str, float], steps: dict[str, StepOutcome]) -> Path:
     """One report folder gathering every step (datasets, calibrations, plots, summary)."""
     from xyt_common.calibration_msg import calibration_from_msg
-    from xyt_core.dataset import read_dataset
-    from xyt_core.iso9283 import iso9283_summary
-    from xyt_core.kinematics import ScaleFactor
-    from xyt_core.report import RunReport, ValidationSummary
+    from xyt_core.model.iso9283 import iso9283_summary
+    from xyt_core.model.kinematics import ScaleFactor
+    from xyt_core.records.dataset import read_dataset
+    from xyt_core.records.report import RunReport, ValidationSummary
 
-    report = RunReport(root, "demo", truth={k: v for k, v in truth.items() if k in _UNITS})
+    report = RunReport(root, "demo", truth={k: v for k, v in truth.items() if k in _DIGITS})
     scale = steps.get("scale")
     if scale is not None and scale.ok:
         r = scale.result
@@ -326,9 +302,9 @@ class DemoConfig:
     """Sizes of the run (paper defaults) and the simulation's speed."""
 
     time_scale: float = 4.0
-    poses: int = 72
-    theta_step_deg: float = 5.0
-    measurements: int = 1081
+    poses: int = SELF_CALIBRATION_POSES
+    theta_step_deg: float = math.degrees(SELF_CALIBRATION_STEP_RAD)
+    measurements: int = CLASSICAL_MEASUREMENTS
     cycles: int = 30
     scale_repetitions: int = 5
     seed: int = 0
@@ -455,7 +431,7 @@ def summary_lines(
         lines.append(
             f"Scale factor: λ = {scale.result.scale * 1e6:.5f} ± "
             f"{scale.result.scale_std * 1e6:.5f} µm/px (truth {truth['scale'] * 1e6:.5f}, "
-            f"paper {PAPER['scale'] * 1e6:.4f})"
+            f"paper {PAPER_CAMERA.scale * 1e6:.4f})"
         )
     for method in ("self", "classical"):
         step = steps.get(method)
@@ -481,9 +457,9 @@ def summary_lines(
                 model,
                 step.result.frame,
                 f"{step.result.ap_max_m * 1e6:.3f}",
-                f"{PAPER['AP_um'][model]:g}",
+                f"{PAPER_AP_UM[model]:g}",
                 f"{step.result.rp_max_m * 1e6:.3f}",
-                f"{PAPER['RP_um'][model]:g}",
+                f"{PAPER_RP_UM[model]:g}",
             ]
         )
     if rows:
@@ -517,9 +493,19 @@ def main(argv: list[str] | None = None) -> int:
         "factor, self-calibration, classical calibration, ISO 9283 validation of both models.",
     )
     parser.add_argument("--time-scale", type=float, default=4.0, help="simulated s per real s")
-    parser.add_argument("--poses", type=int, default=72, help="self-calibration poses (72)")
+    parser.add_argument(
+        "--poses",
+        type=int,
+        default=SELF_CALIBRATION_POSES,
+        help=f"self-calibration poses ({SELF_CALIBRATION_POSES})",
+    )
     parser.add_argument("--step-deg", type=float, default=5.0, help="Theta step [deg] (5)")
-    parser.add_argument("--measurements", type=int, default=1081, help="classical (1081)")
+    parser.add_argument(
+        "--measurements",
+        type=int,
+        default=CLASSICAL_MEASUREMENTS,
+        help=f"classical ({CLASSICAL_MEASUREMENTS})",
+    )
     parser.add_argument("--cycles", type=int, default=30, help="ISO 9283 cycles (30)")
     parser.add_argument("--seed", type=int, default=0, help="differential evolution seed")
     parser.add_argument("--workdir", type=Path, help="where the store, data, reports go")

@@ -26,15 +26,13 @@ import math
 import sys
 from typing import NoReturn
 
-from xyt_core.dataset import DatasetError, read_dataset, rows_for_method
-from xyt_core.errors import bounded
-from xyt_core.extended_model import ExtendedModel, select_for_classical
-from xyt_core.identification import (
-    IdentificationResult,
-    identify_classical,
-    identify_self_calibration,
-)
-from xyt_core.servo import servoed_joints
+from xyt_core.identification.extended_model import ExtendedModel
+from xyt_core.identification.extended_selection import select_for_classical
+from xyt_core.identification.result import IdentificationResult
+from xyt_core.identification.solver import identify_classical, identify_self_calibration
+from xyt_core.protocol.servo import servoed_joints
+from xyt_core.records.dataset import DatasetError, read_dataset, rows_for_method
+from xyt_core.records.text import bounded
 
 PROG = "identify"
 

@@ -195,7 +195,7 @@ def validation_points_in_base(
     if frame not in ("robot", "image"):
         raise ValueError(f"validation frame must be 'robot' or 'image', got {frame!r}")
     if frame == "image":
-        from xyt_core.kinematics import image_to_robot
+        from xyt_core.model.kinematics import image_to_robot
 
         if camera is None:
             raise ValueError("image-frame validation points need the camera model")

@@ -198,7 +198,7 @@ def describe_bench(result: Any) -> list[str]:
 
 def describe_calibration(msg: Any) -> list[str]:
     """Lines with each identified parameter in µm / degrees / px ± σ."""
-    from xyt_core.report import format_parameter
+    from xyt_core.model.parameters import format_parameter
 
     lines = []
     for i, name in enumerate(msg.parameter_names):
@@ -451,7 +451,7 @@ def parser() -> argparse.ArgumentParser:
         "--no-apply", action="store_true", help="only measure: do not update the drift model"
     )
 
-    from xyt_core.calibration_store import DEFAULT_DIRECTORY
+    from xyt_core.records.store import DEFAULT_DIRECTORY
 
     e = sub.add_parser(
         "export-urdf",
@@ -488,8 +488,8 @@ def offline_bag(args: argparse.Namespace) -> int:
     """--bag: re-identify from a recorded session, print the parameters (no ROS)."""
     from xyt_bags.bag import BagError
     from xyt_bags.bag_dataset import reidentify_from_bag
-    from xyt_core.dataset import DatasetError
-    from xyt_core.report import format_parameter
+    from xyt_core.model.parameters import format_parameter
+    from xyt_core.records.dataset import DatasetError
 
     try:
         result = reidentify_from_bag(args.bag, args.seed, method=args.method)
@@ -508,17 +508,14 @@ def offline_bag(args: argparse.Namespace) -> int:
 
 def export_urdf(args: argparse.Namespace) -> int:
     """export-urdf: the URDF of a calibration file, the store's active one, or nominal (no ROS)."""
-    from xyt_core.calibration_store import (
-        CalibrationFileError,
-        CalibrationStore,
-        read_calibration,
-    )
-    from xyt_core.urdf import (
+    from xyt_core.model.urdf import (
         DRIVER_LIMITS,
         calibration_urdf,
         limits_from_driver_config,
         write_urdf,
     )
+    from xyt_core.records.calibration import CalibrationFileError, read_calibration
+    from xyt_core.records.store import CalibrationStore
 
     try:
         limits = DRIVER_LIMITS

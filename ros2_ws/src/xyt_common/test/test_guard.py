@@ -16,7 +16,7 @@ from xyt_common.guard import (  # noqa: E402
     guard_service,
     guard_subscription,
 )
-from xyt_core.errors import MESSAGE_LIMIT  # noqa: E402
+from xyt_core.records.text import MESSAGE_LIMIT  # noqa: E402
 
 
 class _Logger:

@@ -15,7 +15,8 @@ from collections.abc import Mapping
 from datetime import UTC, datetime
 from typing import Any
 
-from xyt_core.calibration_store import METHODS, Calibration
+from xyt_core.records.calibration import Calibration
+from xyt_core.records.calibration_checks import METHODS
 
 _VALUES = ("gamma", "length", "tau", "scale", "zeta", "u0", "v0")
 
@@ -56,7 +57,7 @@ def calibration_to_msg(cal: Calibration | None, stamp: Any = None, drift: Any = 
     msg.identifiability = cal.identifiability
     msg.dataset_path = cal.dataset_path
     if cal.drift_model:
-        from xyt_core.drift import DRIFT_COMPONENTS
+        from xyt_core.protocol.drift import DRIFT_COMPONENTS
 
         msg.drift_components = list(DRIFT_COMPONENTS)
         msg.drift_observations = len(cal.drift_model.get("observations") or [])

@@ -20,7 +20,7 @@ the node keeps serving.
   callback is dropped and logged (the first few), the subscription goes on;
   the same for a timer callback (no message).
 
-Messages are cut to `xyt_core.errors.MESSAGE_LIMIT` characters and never carry
+Messages are cut to `xyt_core.records.text.MESSAGE_LIMIT` characters and never carry
 more of the exception than its type and (bounded) text.
 """
 
@@ -32,7 +32,7 @@ from collections.abc import Callable
 from typing import Any
 
 from rclpy.action import CancelResponse, GoalResponse
-from xyt_core.errors import MESSAGE_LIMIT, bounded
+from xyt_core.records.text import MESSAGE_LIMIT, bounded
 
 __all__ = [
     "REPLY_LIMIT",

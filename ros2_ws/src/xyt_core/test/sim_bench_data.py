@@ -98,7 +98,7 @@ def bench(seed: int, overrides: dict | None = None, noise_seed: int = 100) -> Si
 
 def scale_from_moves(sim: SimBench, x: np.ndarray, y: np.ndarray, theta: np.ndarray, u, v):
     """λ from eq. 7 on the consecutive same-Θ increments of a classical sequence."""
-    from xyt_core.kinematics import scale_factor_per_axis
+    from xyt_core.model.kinematics import scale_factor_per_axis
 
     same = np.abs(np.diff(theta)) < 1e-9
     dq = np.stack([np.diff(x), np.diff(y)], -1)[same]
@@ -161,7 +161,7 @@ def validation_targets(
 def validate(sim: SimBench, joints_for, targets_px, thetas, scale, cycles: int = 30, t0_s=WARM_S):
     """Move to each image target (joints from `joints_for(w, theta)`) `cycles` times and
     measure; AP/RP per ISO 9283 in metres (image error × λ). Returns (summary, errors (k, n, 2))."""
-    from xyt_core.iso9283 import iso9283_summary
+    from xyt_core.model.iso9283 import iso9283_summary
 
     x, y = joints_for(targets_px, thetas)
     x, y = np.atleast_1d(x), np.atleast_1d(y)
@@ -177,7 +177,7 @@ RIG_MOVE_S, RIG_FRAME_S = 0.5, 0.15
 
 
 class SimRig:
-    """A ``procedures.Rig`` on the simulated bench's physics (xyt_sim), with a clock.
+    """A ``rig.Rig`` on the simulated bench's physics (xyt_sim), with a clock.
 
     Each move advances the clock by RIG_MOVE_S, each frame by RIG_FRAME_S (the thermal
     terms follow it); the platform lags the encoders by half the backlash in the direction
@@ -195,7 +195,7 @@ class SimRig:
         self.log: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
     def move(self, x: float, y: float, theta: float):
-        from xyt_core.procedures import Joints
+        from xyt_core.protocol.rig import Joints
 
         lin, rot = self.sim.budget.linear, self.sim.budget.rotary
         target = np.array([x, y], float)
@@ -210,7 +210,7 @@ class SimRig:
         return Joints(float(x), float(y), float(theta))
 
     def measure(self):
-        from xyt_core.procedures import CentroidSample, Joints
+        from xyt_core.protocol.rig import CentroidSample, Joints
 
         self.t += RIG_FRAME_S
         tip = tool_tip(self.sim.geometry, self.sim.errors, *self.q, self.t)

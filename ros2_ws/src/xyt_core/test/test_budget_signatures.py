@@ -1,6 +1,7 @@
 """Bench error terms leave their documented signature in the identification's residuals.
 
-Issue 10's tests, through the code under test: synthetic classical measurements from
+Each error term of docs/error_budget.md, through the code under test: synthetic classical
+measurements from
 the simulated bench's physics (xyt_sim, the truth) with one error term set alone, the
 plain model identified by xyt_core, and the residuals it leaves compared with what the
 term predicts (docs/error_budget.md). Noise-free, so the signature is the whole residual.
@@ -10,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 from sim_bench_data import CAMERA, SimBench
-from xyt_core.costs import classical_image_points, classical_residuals
-from xyt_core.identification import identify_classical
-from xyt_core.sequences import classical_trajectory
+from xyt_core.identification.costs import classical_image_points, classical_residuals
+from xyt_core.identification.solver import identify_classical
+from xyt_core.protocol.sequences import classical_trajectory
 from xyt_sim.budget import zero_budget
 from xyt_sim.errors import realise
 from xyt_sim.optics import lens_displacement

@@ -1,4 +1,4 @@
-"""Only physical calibrations (issue 14): every value checked, files read safely."""
+"""Only physical calibrations: every value checked, files read safely."""
 
 import math
 import os
@@ -6,15 +6,15 @@ import os
 import numpy as np
 import pytest
 import yaml
-from xyt_core.calibration_store import (
+from xyt_core.records.calibration import (
     MAX_FILE_BYTES,
     Calibration,
-    CalibrationError,
     CalibrationFileError,
     read_calibration,
     write_calibration,
 )
-from xyt_core.errors import MESSAGE_LIMIT, bounded
+from xyt_core.records.calibration_checks import CalibrationError
+from xyt_core.records.text import MESSAGE_LIMIT, bounded
 
 
 def self_cal(**changes) -> Calibration:
@@ -74,8 +74,8 @@ def test_classical_needs_every_parameter():
 
 
 def test_negative_scale_from_an_identification_is_refused():
-    from xyt_core.identification import identify_self_calibration
-    from xyt_core.synthetic import self_calibration_dataset
+    from xyt_core.identification.solver import identify_self_calibration
+    from xyt_core.protocol.synthetic import self_calibration_dataset
 
     d = self_calibration_dataset(seed=2)
     result = identify_self_calibration(d.x, d.y, d.theta)

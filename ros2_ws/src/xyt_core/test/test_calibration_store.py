@@ -6,13 +6,13 @@ import os
 import numpy as np
 import pytest
 import yaml
-from xyt_core.calibration_store import (
+from xyt_core.records.calibration import (
     Calibration,
     CalibrationFileError,
-    CalibrationStore,
     read_calibration,
     write_calibration,
 )
+from xyt_core.records.store import CalibrationStore
 
 
 def _classical() -> Calibration:
@@ -165,8 +165,8 @@ def test_invalid_record_is_refused():
 
 
 def test_from_identification_keeps_the_result(tmp_path):
-    from xyt_core.identification import identify_self_calibration
-    from xyt_core.synthetic import self_calibration_dataset
+    from xyt_core.identification.solver import identify_self_calibration
+    from xyt_core.protocol.synthetic import self_calibration_dataset
 
     data = self_calibration_dataset(seed=4)
     result = identify_self_calibration(data.x, data.y, data.theta, seed=1)

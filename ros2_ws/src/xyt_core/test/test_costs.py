@@ -4,7 +4,7 @@ import itertools
 
 import numpy as np
 import pytest
-from xyt_core.costs import (
+from xyt_core.identification.costs import (
     ClassicalCosts,
     SelfCalibrationCosts,
     classical_cost,
@@ -22,8 +22,8 @@ from xyt_core.costs import (
     self_calibration_points,
     self_calibration_residuals,
 )
-from xyt_core.kinematics import PAPER_CAMERA, PAPER_SELF_CALIBRATION
-from xyt_core.synthetic import NO_NOISE, classical_dataset, self_calibration_dataset
+from xyt_core.model.paper import PAPER_CAMERA, PAPER_SELF_CALIBRATION
+from xyt_core.protocol.synthetic import NO_NOISE, classical_dataset, self_calibration_dataset
 
 SELF = self_calibration_dataset(seed=3, thetas=np.radians(np.arange(0, 360, 15.0)))
 SELF_TRUE = np.array([PAPER_SELF_CALIBRATION.gamma, PAPER_SELF_CALIBRATION.length, 4.310])

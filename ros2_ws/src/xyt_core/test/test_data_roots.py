@@ -8,13 +8,12 @@ import threading
 from pathlib import Path
 
 import pytest
-from xyt_core.data_roots import (
+from xyt_core.records.data_roots import (
     DIR_MODE,
     FILE_MODE,
     MAX_MESSAGE_CHARS,
     DataPathError,
     DataRoots,
-    bounded,
 )
 
 
@@ -199,7 +198,8 @@ def test_long_binary_paths_are_cut_in_errors(lab):
     requested = "../" + "\x1b[31m\xff" * 500
     err = refused("outside", roots.resolve, requested)
     assert "\x1b" not in str(err)  # escaped by repr
-    assert bounded("y" * 1000).endswith("…") and len(bounded("y" * 1000)) == MAX_MESSAGE_CHARS
+    cut = DataPathError("y" * 1000)
+    assert str(cut).endswith("…") and len(str(cut)) == MAX_MESSAGE_CHARS
 
 
 # ------------------------------------------------------------------ writing

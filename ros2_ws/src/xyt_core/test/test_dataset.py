@@ -5,14 +5,14 @@ import math
 
 import numpy as np
 import pytest
-from xyt_core.dataset import (
+from xyt_core.protocol.synthetic import self_calibration_dataset
+from xyt_core.records.dataset import (
     COLUMNS,
     DatasetError,
     DatasetFormatError,
     DatasetWriter,
     read_dataset,
 )
-from xyt_core.synthetic import self_calibration_dataset
 
 
 def write_sample(path, **kw):

@@ -1,17 +1,17 @@
-"""Dataset import format and reader limits (issue 14)."""
+"""Dataset import format and reader limits (a dataset is untrusted input)."""
 
 import os
 
 import pytest
-from xyt_core import dataset
-from xyt_core.dataset import (
+from xyt_core.records import dataset
+from xyt_core.records.dataset import (
     COLUMNS,
     DatasetError,
     DatasetFormatError,
     read_dataset,
     rows_for_method,
 )
-from xyt_core.errors import MESSAGE_LIMIT
+from xyt_core.records.text import MESSAGE_LIMIT
 
 
 def bench_csv(path, header, rows, metadata="", newline="\n", bom=False):

@@ -4,30 +4,26 @@ import math
 
 import numpy as np
 import pytest
-from xyt_core.design import (
+from xyt_core.design.optimal import (
     DESIGN_NOISE,
     BenchTiming,
-    DesignError,
-    camera_frames_within,
     design_classical,
     design_self_calibration,
     paper_classical_design,
     paper_self_calibration_design,
     predict_classical,
-    sigma_floor,
-    sigma_ratio,
 )
-from xyt_core.identification import identify_classical, identify_self_calibration
-from xyt_core.kinematics import (
-    PAPER_CAMERA,
-    PAPER_SELF_CALIBRATION,
-    JointLimits,
-    robot_to_image,
-    tool_tip_position,
-)
-from xyt_core.synthetic import (
+from xyt_core.design.result import DesignError, sigma_ratio
+from xyt_core.design.search import camera_frames_within, sigma_floor
+from xyt_core.identification.solver import identify_classical, identify_self_calibration
+from xyt_core.model.kinematics import JointLimits, robot_to_image, tool_tip_position
+from xyt_core.model.paper import (
     IMAGE_HEIGHT_PX,
     IMAGE_WIDTH_PX,
+    PAPER_CAMERA,
+    PAPER_SELF_CALIBRATION,
+)
+from xyt_core.protocol.synthetic import (
     classical_crb,
     classical_dataset_at,
     classical_trajectory,
@@ -241,7 +237,7 @@ def test_sigma_floor_bounds_every_design_of_as_many_frames():
     u = rng.uniform(100, IMAGE_WIDTH_PX - 100, 100)
     v = rng.uniform(100, IMAGE_HEIGHT_PX - 100, 100)
     theta = rng.uniform(0, 2 * math.pi, 100)
-    from xyt_core.kinematics import joints_for_image_point
+    from xyt_core.model.kinematics import joints_for_image_point
 
     x, y = joints_for_image_point(np.stack([u, v], -1), theta, PRIOR, CAMERA)
     random = predict_classical(x, y, theta, PRIOR, CAMERA)

@@ -18,18 +18,17 @@ from sim_bench_data import (
     validate,
     validation_targets,
 )
-from xyt_core.extended_model import (
-    ClassicalData,
+from xyt_core.identification.extended_basis import ExtendedModelError, IdentifiabilityError
+from xyt_core.identification.extended_fit import ClassicalData
+from xyt_core.identification.extended_model import (
     ExtendedModel,
-    ExtendedModelError,
-    IdentifiabilityError,
     classical_extended_trajectory,
     fit_extended,
-    select_model,
 )
-from xyt_core.identification import identify_classical
-from xyt_core.kinematics import joints_for_image_point
-from xyt_core.synthetic import classical_trajectory
+from xyt_core.identification.extended_selection import select_model
+from xyt_core.identification.solver import identify_classical
+from xyt_core.model.kinematics import joints_for_image_point
+from xyt_core.protocol.synthetic import classical_trajectory
 
 #: Terms made detectable: the guide shapes vary 10x faster (1.5 mm travel), lens k1 and
 #: the scale gradient ×50 (the bench's own are ~0.01 px over the calibrated area).

@@ -1,4 +1,4 @@
-"""Property-based fuzzing of the dataset CSV and calibration YAML readers (issue 14).
+"""Property-based fuzzing of the dataset CSV and calibration YAML readers (untrusted input).
 
 Any byte string either loads into a valid object or raises the reader's documented
 error type (DatasetFormatError, CalibrationFileError) with a bounded message; never
@@ -11,13 +11,13 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from xyt_core.calibration_store import (
+from xyt_core.records.calibration import (
     Calibration,
     CalibrationFileError,
     read_calibration,
     write_calibration,
 )
-from xyt_core.dataset import (
+from xyt_core.records.dataset import (
     COLUMNS,
     Dataset,
     DatasetError,
@@ -25,7 +25,7 @@ from xyt_core.dataset import (
     read_dataset,
     rows_for_method,
 )
-from xyt_core.errors import MESSAGE_LIMIT
+from xyt_core.records.text import MESSAGE_LIMIT
 
 FUZZ = settings(
     max_examples=200,

@@ -5,17 +5,18 @@ import math
 
 import numpy as np
 import pytest
-from xyt_core.identification import (
+from xyt_core.identification.search import IdentificationCancelled
+from xyt_core.identification.solver import (
     CLASSICAL_DEFAULT_BOUNDS,
     SELF_DEFAULT_BOUNDS,
     BoundsError,
     DatasetError,
-    IdentificationCancelled,
     identify_classical,
     identify_self_calibration,
 )
-from xyt_core.kinematics import PAPER_CAMERA, CameraParameters, KinematicParameters
-from xyt_core.synthetic import NO_NOISE, classical_dataset, self_calibration_dataset
+from xyt_core.model.kinematics import CameraParameters, KinematicParameters
+from xyt_core.model.paper import PAPER_CAMERA
+from xyt_core.protocol.synthetic import NO_NOISE, classical_dataset, self_calibration_dataset
 
 
 def truth_of(d):

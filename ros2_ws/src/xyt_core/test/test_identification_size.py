@@ -1,4 +1,4 @@
-"""Bounded identification (issue 14): linear memory, size limits, exact chunked sums."""
+"""Bounded identification: linear memory, size limits, exact chunked sums."""
 
 import itertools
 import math
@@ -6,17 +6,18 @@ import tracemalloc
 
 import numpy as np
 import pytest
-from xyt_core import costs, identification
-from xyt_core.costs import pairwise_norm_sum_projected, self_calibration_cost
-from xyt_core.dataset import DatasetError
-from xyt_core.identification import (
+from xyt_core.identification import costs
+from xyt_core.identification import solver as identification
+from xyt_core.identification.costs import pairwise_norm_sum_projected, self_calibration_cost
+from xyt_core.identification.solver import (
     MAX_MEASUREMENTS,
     MAX_PAPER_SELF_MEASUREMENTS,
     identify_classical,
     identify_self_calibration,
 )
-from xyt_core.kinematics import PAPER_CLASSICAL_KINEMATICS, PAPER_SELF_CALIBRATION
-from xyt_core.synthetic import classical_dataset, self_calibration_dataset
+from xyt_core.model.paper import PAPER_CLASSICAL_KINEMATICS, PAPER_SELF_CALIBRATION
+from xyt_core.protocol.synthetic import classical_dataset, self_calibration_dataset
+from xyt_core.records.dataset import DatasetError
 
 RNG = np.random.default_rng(11)
 
@@ -86,7 +87,7 @@ def test_reported_cost_of_large_sets_is_the_projected_eq2(monkeypatch):
 
 
 def test_twenty_thousand_rows_identify_in_linear_memory():
-    # before issue 14 this took 9.5 GB (all N(N−1)/2 pairs at once)
+    # summing all N(N−1)/2 pairs at once took 9.5 GB here
     n = 20_000
     thetas = RNG.uniform(0.0, 2 * math.pi, n)
     d = self_calibration_dataset(thetas=thetas, seed=1)

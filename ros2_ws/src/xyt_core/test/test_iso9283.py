@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from xyt_core.iso9283 import (
+from xyt_core.model.iso9283 import (
     iso9283_accuracy,
     iso9283_point,
     iso9283_repeatability,

@@ -4,10 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from xyt_core.kinematics import (
-    PAPER_CAMERA,
-    PAPER_CLASSICAL_KINEMATICS,
-    PAPER_SELF_CALIBRATION,
+from xyt_core.model.kinematics import (
     CameraParameters,
     JointLimits,
     KinematicParameters,
@@ -25,6 +22,7 @@ from xyt_core.kinematics import (
     tool_tip_position_dh,
     tool_tip_transform_dh,
 )
+from xyt_core.model.paper import PAPER_CAMERA, PAPER_CLASSICAL_KINEMATICS, PAPER_SELF_CALIBRATION
 
 RNG = np.random.default_rng(1234)
 

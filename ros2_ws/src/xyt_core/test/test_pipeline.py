@@ -1,4 +1,5 @@
-"""Pipelined collection (issue 13, "no idle waits") against a fake rig on a simulated clock.
+"""Pipelined collection against a fake rig on a simulated clock ("no idle waits": the
+next move starts while the centroid is computed).
 
 `ClockedRig` keeps a clock: a move takes its travel, settling and the driver's round
 trip; the camera takes a frame every `FRAME` s, showing where the stage is at that
@@ -13,28 +14,27 @@ import zlib
 
 import numpy as np
 import pytest
-from xyt_core.identification import identify_classical
-from xyt_core.kinematics import (
-    PAPER_CAMERA,
-    PAPER_SELF_CALIBRATION,
+from xyt_core.identification.solver import identify_classical
+from xyt_core.model.kinematics import (
     CameraParameters,
     KinematicParameters,
     robot_to_image,
     tool_tip_position,
 )
-from xyt_core.procedures import (
+from xyt_core.model.paper import PAPER_CAMERA, PAPER_SELF_CALIBRATION
+from xyt_core.protocol.procedures import collect_classical
+from xyt_core.protocol.rig import (
     CentroidSample,
     Joints,
     PendingSample,
     Recorder,
     SphereLost,
     UnidirectionalRig,
-    collect_classical,
-    collect_self_calibration,
     pipelined,
 )
-from xyt_core.sequences import classical_poses, self_calibration_poses
-from xyt_core.servo import PosePredictor, ServoConfig
+from xyt_core.protocol.self_collection import collect_self_calibration
+from xyt_core.protocol.sequences import classical_poses, self_calibration_poses
+from xyt_core.protocol.servo import PosePredictor, ServoConfig
 
 TRUE = PAPER_SELF_CALIBRATION  # the simulated truth of these tests: the paper's figures
 CAMERA = PAPER_CAMERA
@@ -64,9 +64,7 @@ class ClockedRig:
         self.bad_frames: set[int] = set()  # frame numbers whose centroid is not found
         self.frame_keys: dict[int, tuple] = {}  # frame -> noise key of the pose it shows
         self.last_frame = -1
-        if not capture:
-            self.capture = None  # a rig without pipelining: today's path
-            self.resolve = None
+        self.pipeline = capture  # False: a rig without pipelining, today's path
 
     def cancelled(self):
         return False
@@ -270,8 +268,8 @@ def test_pipelined_one_step_servo_revisits_off_target_and_lost_frames():
 
 
 def test_the_designs_bench_time_takes_the_node_move_overhead():
-    from xyt_core.bench_time import BenchTiming, LatencyLog
-    from xyt_core.session import SessionSettings
+    from xyt_core.design.bench_time import BenchTiming, LatencyLog
+    from xyt_core.protocol.session import SessionSettings
 
     settings = SessionSettings.from_parameters(
         {"move_overhead": 0.04, "approach_margin": 0.0, "pipeline": True}

@@ -14,27 +14,29 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from test_procedures import CAMERA, TRUE, FakeRig
-from xyt_core.calibration_store import Calibration, CalibrationStore
-from xyt_core.dataset import read_dataset
-from xyt_core.kinematics import (
+from xyt_core.model.kinematics import (
     CameraParameters,
     JointLimits,
     UnreachableError,
     robot_to_image,
     tool_tip_position,
 )
-from xyt_core.session import CalibrationSession, CalibrationState, IdentificationRunner
-from xyt_core.session_runs import ClassicalRequest, ValidateRequest, run_classical, run_validate
-from xyt_core.uncertainty import (
+from xyt_core.model.prediction import predict_joints, predict_tool_tip
+from xyt_core.model.uncertainty import (
     Repeatability,
     classical_covariance_with_scale,
     image_point_covariance,
-    predict_joints,
-    predict_tool_tip,
     repeatability_covariance,
     tool_tip_covariance,
     with_scale_uncertainty,
 )
+from xyt_core.protocol.run_classical import ClassicalRequest, run_classical
+from xyt_core.protocol.run_validate import ValidateRequest, run_validate
+from xyt_core.protocol.session import CalibrationSession, IdentificationRunner
+from xyt_core.protocol.state import CalibrationState
+from xyt_core.records.calibration import Calibration
+from xyt_core.records.dataset import read_dataset
+from xyt_core.records.store import CalibrationStore
 
 RUNNER = IdentificationRunner()
 COV3 = np.diag([1e-4, 2e-8, 1e-3]) ** 2
@@ -108,7 +110,7 @@ class DistortedRig(FakeRig):
 
 @pytest.fixture
 def runs(tmp_path):
-    from xyt_core.session import SessionSettings
+    from xyt_core.protocol.session import SessionSettings
 
     state = CalibrationState(CalibrationStore(tmp_path / "store"))
     state.activate(Calibration(method="none", scale=CAMERA.scale))

@@ -4,17 +4,24 @@ import math
 
 import numpy as np
 import pytest
-from xyt_core.identification import identify_classical, identify_self_calibration
-from xyt_core.kinematics import (
-    PAPER_CAMERA,
-    PAPER_SELF_CALIBRATION,
+from xyt_core.identification.solver import identify_classical, identify_self_calibration
+from xyt_core.model.kinematics import (
     CameraParameters,
     JointLimits,
     KinematicParameters,
     robot_to_image,
     tool_tip_position,
 )
-from xyt_core.procedures import (
+from xyt_core.model.paper import PAPER_CAMERA, PAPER_SELF_CALIBRATION
+from xyt_core.protocol.procedures import (
+    collect_classical,
+    collect_scale,
+    collect_validation,
+    jacobian_from_increments,
+    locate_frame,
+    measure_noise_floor,
+)
+from xyt_core.protocol.rig import (
     Cancelled,
     CentroidSample,
     Joints,
@@ -24,15 +31,9 @@ from xyt_core.procedures import (
     SphereLost,
     UnidirectionalRig,
     Unreachable,
-    collect_classical,
-    collect_scale,
-    collect_self_calibration,
-    collect_validation,
-    jacobian_from_increments,
-    locate_frame,
-    measure_noise_floor,
 )
-from xyt_core.sequences import (
+from xyt_core.protocol.self_collection import collect_self_calibration
+from xyt_core.protocol.sequences import (
     RobotFrameProbe,
     ScalePath,
     ValidationPlan,
@@ -40,7 +41,7 @@ from xyt_core.sequences import (
     scale_from_path,
     self_calibration_poses,
 )
-from xyt_core.servo import image_jacobian, jacobian_to_text, servoed_joints
+from xyt_core.protocol.servo import image_jacobian, jacobian_to_text, servoed_joints
 
 TRUE = PAPER_SELF_CALIBRATION  # the simulated truth of these tests: the paper's figures
 CAMERA = PAPER_CAMERA
@@ -87,7 +88,7 @@ class FakeRig:
 
     def measure(self):
         if self.vision_dead:
-            from xyt_core.procedures import VisionTimeout
+            from xyt_core.protocol.rig import VisionTimeout
 
             raise VisionTimeout("no centroid within 2.0 s after the move")
         self.frames += 1
@@ -311,7 +312,7 @@ def test_driver_abort_and_vision_timeout_propagate():
     assert len(rows) == 3
     rig = FakeRig()
     rig.vision_dead = True
-    from xyt_core.procedures import VisionTimeout
+    from xyt_core.protocol.rig import VisionTimeout
 
     with pytest.raises(VisionTimeout, match="no centroid"):
         collect_scale(rig, ScalePath.centred(300e-6, 210e-6), rec)
@@ -343,7 +344,7 @@ def test_unidirectional_rig_keeps_the_target_for_a_quantised_reading():
 
 
 def _one_step(rig, prior, camera, poses=72):
-    from xyt_core.servo import PosePredictor
+    from xyt_core.protocol.servo import PosePredictor
 
     rec, rows = recorder("self")
     predictor = PosePredictor(prior, camera, *CENTRE)
@@ -388,7 +389,7 @@ def test_one_step_servo_from_a_nominal_prior_learns_within_three_poses():
 def test_one_step_servo_that_cannot_reach_the_target_fails_the_pose():
     rig = FakeRig(seed=4, centroid_sigma=3.0)  # every frame is ~4 px off
     rec, rows = recorder("self")
-    from xyt_core.servo import PosePredictor, ServoConfig
+    from xyt_core.protocol.servo import PosePredictor, ServoConfig
 
     with pytest.raises(ProcedureError, match="one-step servo still .* after 4 frames"):
         collect_self_calibration(

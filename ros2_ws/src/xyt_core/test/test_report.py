@@ -5,18 +5,19 @@ import math
 import matplotlib.image
 import numpy as np
 import pytest
-from xyt_core.calibration_store import Calibration, read_calibration
-from xyt_core.identification import identify_classical, identify_self_calibration
-from xyt_core.iso9283 import iso9283_summary
-from xyt_core.kinematics import PAPER_CAMERA, PAPER_SELF_CALIBRATION, ScaleFactor
-from xyt_core.report import (
-    RunReport,
-    ValidationSummary,
-    format_parameter,
-    parameter_table,
+from xyt_core.identification.solver import identify_classical, identify_self_calibration
+from xyt_core.model.iso9283 import iso9283_summary
+from xyt_core.model.kinematics import ScaleFactor
+from xyt_core.model.paper import (
+    PAPER_CAMERA,
+    PAPER_CLASSICAL_POINTS_PX,
+    PAPER_SELF_CALIBRATION,
+    PAPER_SELF_POINTS_M,
 )
-from xyt_core.sequences import PAPER_CLASSICAL_POINTS_PX, PAPER_SELF_POINTS_M
-from xyt_core.synthetic import classical_dataset, self_calibration_dataset
+from xyt_core.model.parameters import format_parameter
+from xyt_core.protocol.synthetic import classical_dataset, self_calibration_dataset
+from xyt_core.records.calibration import Calibration, read_calibration
+from xyt_core.records.report import RunReport, ValidationSummary, parameter_table
 
 TRUTH = {
     "gamma": PAPER_SELF_CALIBRATION.gamma,

@@ -1,21 +1,17 @@
-"""Resuming an interrupted self-calibration from its dataset (xyt_core.resume)."""
+"""Resuming an interrupted self-calibration from its dataset (xyt_core.protocol.resume)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from test_procedures import CAMERA, CENTRE, TRUE, FakeRig
-from xyt_core.dataset import DatasetWriter, read_dataset
-from xyt_core.identification import identify_self_calibration
-from xyt_core.procedures import (
-    MoveFailed,
-    Recorder,
-    UnidirectionalRig,
-    collect_self_calibration,
-)
-from xyt_core.resume import ResumeError, plan_classical_resume, plan_self_resume
-from xyt_core.sequences import self_calibration_poses
-from xyt_core.servo import image_jacobian, jacobian_to_text, servoed_joints
+from xyt_core.identification.solver import identify_self_calibration
+from xyt_core.protocol.resume import ResumeError, plan_classical_resume, plan_self_resume
+from xyt_core.protocol.rig import MoveFailed, Recorder, UnidirectionalRig
+from xyt_core.protocol.self_collection import collect_self_calibration
+from xyt_core.protocol.sequences import self_calibration_poses
+from xyt_core.protocol.servo import image_jacobian, jacobian_to_text, servoed_joints
+from xyt_core.records.dataset import DatasetWriter, read_dataset
 
 START = (300e-6, 210e-6)
 JAC = image_jacobian(CAMERA.scale, CAMERA.zeta)
@@ -115,13 +111,15 @@ def test_a_dataset_for_another_target_or_sequence_is_refused(tmp_path):
     assert fresh.collected == 0 and fresh.remaining == (0, 1) and fresh.start is None
 
 
-# -- a run resumed on a session (session_runs), and what is refused --------------------------
+# -- a run resumed on a session (xyt_core.protocol.run_*), and what is refused -----------
 
 
 @pytest.fixture
 def bench(tmp_path):
-    from xyt_core.calibration_store import Calibration, CalibrationStore
-    from xyt_core.session import CalibrationSession, CalibrationState, IdentificationRunner
+    from xyt_core.protocol.session import CalibrationSession, IdentificationRunner
+    from xyt_core.protocol.state import CalibrationState
+    from xyt_core.records.calibration import Calibration
+    from xyt_core.records.store import CalibrationStore
 
     state = CalibrationState(CalibrationStore(tmp_path / "store"), lambda c, p: None)
     state.activate(Calibration(method="none", scale=CAMERA.scale))
@@ -153,7 +151,7 @@ def _interrupted(session, sequence, run, request, after):
 def test_a_resumed_self_run_copies_the_kept_poses_and_collects_only_the_rest(bench):
     from dataclasses import replace
 
-    from xyt_core.session_runs import SelfRequest, run_self
+    from xyt_core.protocol.run_self import SelfRequest, run_self
 
     request = SelfRequest(poses=24, theta_step=np.radians(15.0), seed=1)
     thetas = self_calibration_poses(24, np.radians(15.0))
@@ -188,7 +186,7 @@ def test_a_resumed_self_run_copies_the_kept_poses_and_collects_only_the_rest(ben
 def test_a_resumed_classical_run_measures_only_the_rest(bench):
     from dataclasses import replace
 
-    from xyt_core.session_runs import ClassicalRequest, run_classical
+    from xyt_core.protocol.run_classical import ClassicalRequest, run_classical
 
     request = ClassicalRequest(measurements=120, seed=2)
     partial = _interrupted(bench, "classical", run_classical, request, after=50)
@@ -204,8 +202,9 @@ def test_a_resumed_classical_run_measures_only_the_rest(bench):
 def test_what_cannot_be_resumed_is_refused_before_anything_moves(bench):
     from dataclasses import replace
 
-    from xyt_core.session import Refused
-    from xyt_core.session_runs import ClassicalRequest, SelfRequest, run_classical, run_self
+    from xyt_core.protocol.run_classical import ClassicalRequest, run_classical
+    from xyt_core.protocol.run_self import SelfRequest, run_self
+    from xyt_core.protocol.state import Refused
 
     self_req = SelfRequest(poses=12, theta_step=np.radians(30.0))
     classical_req = ClassicalRequest(measurements=60)
@@ -236,8 +235,8 @@ def test_what_cannot_be_resumed_is_refused_before_anything_moves(bench):
 def test_the_resume_dataset_is_read_inside_the_data_roots_only(tmp_path):
     import os
 
-    from xyt_core.data_roots import DataRoots
-    from xyt_core.resume import read_resume_dataset
+    from xyt_core.protocol.resume import read_resume_dataset
+    from xyt_core.records.data_roots import DataRoots
 
     sessions = tmp_path / "sessions"
     sessions.mkdir()

@@ -13,48 +13,39 @@ import math
 import numpy as np
 import pytest
 from sim_bench_data import CAMERA, GEOMETRY, SimRig, bench
-from xyt_core.calibration_store import Calibration, CalibrationStore
-from xyt_core.kinematics import (
+from xyt_core.model.kinematics import (
     CameraParameters,
     KinematicParameters,
     image_to_robot,
     joints_for_tool_tip,
 )
-from xyt_core.procedures import (
-    jacobian_from_increments,
-    zeta_from_jacobian,
-    zeta_sigma_from_increments,
-)
-from xyt_core.sequences import (
-    RobotFrameProbe,
-    ScalePath,
-    locate_robot_frame,
-    origin_with_displacement,
-    probe_tool_vector,
-)
-from xyt_core.session import (
-    CalibrationSession,
-    CalibrationState,
-    IdentificationRunner,
-    SessionSettings,
-)
-from xyt_core.session_runs import (
-    ClassicalRequest,
-    ScaleRequest,
-    SelfRequest,
-    ValidateRequest,
-    run_classical,
-    run_scale,
-    run_self,
-    run_validate,
-)
-from xyt_core.uncertainty import (
+from xyt_core.model.uncertainty import (
     LocatedFrame,
     Repeatability,
     combine_estimate,
     located_tool_tip_covariance,
     radial_sigma,
 )
+from xyt_core.protocol.procedures import (
+    jacobian_from_increments,
+    zeta_from_jacobian,
+    zeta_sigma_from_increments,
+)
+from xyt_core.protocol.run_classical import ClassicalRequest, run_classical
+from xyt_core.protocol.run_scale import ScaleRequest, run_scale
+from xyt_core.protocol.run_self import SelfRequest, run_self
+from xyt_core.protocol.run_validate import ValidateRequest, run_validate
+from xyt_core.protocol.sequences import (
+    RobotFrameProbe,
+    ScalePath,
+    locate_robot_frame,
+    origin_with_displacement,
+    probe_tool_vector,
+)
+from xyt_core.protocol.session import CalibrationSession, IdentificationRunner, SessionSettings
+from xyt_core.protocol.state import CalibrationState
+from xyt_core.records.calibration import Calibration
+from xyt_core.records.store import CalibrationStore
 from xyt_sim.chain import Geometry, ideal_tool_tip, tool_tip
 from xyt_sim.optics import ideal_image_point, image_point
 

@@ -4,15 +4,14 @@ import math
 
 import numpy as np
 import pytest
-from xyt_core.kinematics import (
+from xyt_core.model.kinematics import (
     CameraParameters,
     KinematicParameters,
     robot_to_image,
     tool_tip_position,
 )
-from xyt_core.sequences import (
-    PAPER_CLASSICAL_POINTS_PX,
-    PAPER_SELF_POINTS_M,
+from xyt_core.model.paper import PAPER_CLASSICAL_POINTS_PX, PAPER_SELF_POINTS_M
+from xyt_core.protocol.sequences import (
     RobotFrameProbe,
     ScalePath,
     ValidationPlan,

@@ -4,13 +4,13 @@ import math
 
 import numpy as np
 import pytest
-from xyt_core.kinematics import (
+from xyt_core.model.kinematics import (
     CameraParameters,
     KinematicParameters,
     robot_to_image,
     tool_tip_position,
 )
-from xyt_core.servo import (
+from xyt_core.protocol.servo import (
     ServoConfig,
     ServoController,
     ServoFailed,
@@ -195,7 +195,7 @@ def test_invalid_inputs_are_refused():
 
 def _servoed_poses(residual_px=0.3, n=72, seed=3):
     """Joints that leave the tool tip within `residual_px` of TARGET, and the centroids."""
-    from xyt_core.kinematics import joints_for_image_point
+    from xyt_core.model.kinematics import joints_for_image_point
 
     rng = np.random.default_rng(seed)
     theta = np.radians(5.0 * np.arange(n))
@@ -211,7 +211,7 @@ def _servoed_poses(residual_px=0.3, n=72, seed=3):
 
 
 def test_servo_residual_correction_puts_every_pose_back_on_the_fixed_point():
-    from xyt_core.servo import correct_servo_residuals
+    from xyt_core.protocol.servo import correct_servo_residuals
 
     x, y, theta, u, v, exact = _servoed_poses()
     assert np.max(np.abs(x - exact[:, 0])) > 1e-7  # 0.3 px is about 0.28 um
@@ -223,8 +223,8 @@ def test_servo_residual_correction_puts_every_pose_back_on_the_fixed_point():
 
 
 def test_servo_residual_correction_removes_the_bias_of_stopping_short():
-    from xyt_core.identification import identify_self_calibration
-    from xyt_core.servo import jacobian_to_text, servoed_joints
+    from xyt_core.identification.solver import identify_self_calibration
+    from xyt_core.protocol.servo import jacobian_to_text, servoed_joints
 
     x, y, theta, u, v, _ = _servoed_poses()
     raw = identify_self_calibration(x, y, theta, seed=0)
@@ -246,7 +246,7 @@ def test_servo_residual_correction_removes_the_bias_of_stopping_short():
 
 
 def test_servoed_joints_without_a_recorded_jacobian_are_left_alone_and_bad_ones_refused():
-    from xyt_core.servo import jacobian_from_text, servoed_joints
+    from xyt_core.protocol.servo import jacobian_from_text, servoed_joints
 
     x, y, theta, u, v, _ = _servoed_poses(n=8)
     xs, ys, how = servoed_joints(x, y, u, v, {"target_u_px": "1", "target_v_px": "2"})
@@ -265,8 +265,8 @@ def test_servoed_joints_without_a_recorded_jacobian_are_left_alone_and_bad_ones_
 
 
 def test_pose_predictor_learns_what_the_prior_gets_wrong():
-    from xyt_core.kinematics import joints_for_image_point
-    from xyt_core.servo import PosePredictor
+    from xyt_core.model.kinematics import joints_for_image_point
+    from xyt_core.protocol.servo import PosePredictor
 
     # a nominal prior: L 6 um short, tau 0.1 rad off, the image origin 5 px off
     prior = KinematicParameters(gamma=0.0, length=80e-6, tau=4.41)

@@ -6,30 +6,18 @@ import threading
 import numpy as np
 import pytest
 from test_procedures import CAMERA, TRUE, FakeRig
-from xyt_core.bench_time import BenchTiming
-from xyt_core.calibration_store import Calibration, CalibrationStore, read_calibration
-from xyt_core.dataset import read_dataset
-from xyt_core.procedures import Cancelled, MoveFailed
-from xyt_core.session import (
-    CalibrationNotes,
-    CalibrationSession,
-    CalibrationState,
-    IdentificationRunner,
-    Refused,
-    SessionEvents,
-)
-from xyt_core.session_runs import (
-    DESIGN_OPTIMAL,
-    ClassicalRequest,
-    ScaleRequest,
-    SelfRequest,
-    ValidateRequest,
-    run_classical,
-    run_scale,
-    run_self,
-    run_validate,
-    target_sigma_pairs,
-)
+from xyt_core.design.bench_time import BenchTiming
+from xyt_core.protocol.rig import Cancelled, MoveFailed
+from xyt_core.protocol.run_classical import ClassicalRequest, run_classical
+from xyt_core.protocol.run_common import DESIGN_OPTIMAL, target_sigma_pairs
+from xyt_core.protocol.run_scale import ScaleRequest, run_scale
+from xyt_core.protocol.run_self import SelfRequest, run_self
+from xyt_core.protocol.run_validate import ValidateRequest, run_validate
+from xyt_core.protocol.session import CalibrationSession, IdentificationRunner, SessionEvents
+from xyt_core.protocol.state import CalibrationNotes, CalibrationState, Refused
+from xyt_core.records.calibration import Calibration, read_calibration
+from xyt_core.records.dataset import read_dataset
+from xyt_core.records.store import CalibrationStore
 
 RUNNER = IdentificationRunner()
 
@@ -225,7 +213,7 @@ def test_notes_read_only_finite_values():
     assert np.isfinite(TRUE.length)
 
 
-# -- issue 13: designed runs, the one-step servo, bench time ----------------------------------
+# -- designed runs, the one-step servo, bench time -------------------------------------------
 
 
 class ClockedRig(FakeRig):
@@ -237,6 +225,8 @@ class ClockedRig(FakeRig):
         self.timing = BenchTiming()
         self.t = 0.0
         self.first_move = self.last_frame = None
+        self.frames_used = 0  # a BenchClock: frames not counted here (the run's own count)
+        self.start_joints = None
 
     def move(self, x, y, theta):
         before = self.reading()
@@ -301,8 +291,8 @@ def test_unreachable_target_sigma_is_refused_before_any_motion(bench):
 
 def test_a_sigma_the_camera_rate_excludes_is_refused_as_such(bench):
     # the paper protocol's sigma within 60 bench s: 451 camera frames cannot reach tau
-    from xyt_core.design import paper_classical_design
-    from xyt_core.kinematics import KinematicParameters
+    from xyt_core.design.optimal import paper_classical_design
+    from xyt_core.model.kinematics import KinematicParameters
 
     state, session, _ = bench
     with_prior(state)

@@ -7,25 +7,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 from test_procedures import CAMERA, TRUE, FakeRig
-from xyt_core.calibration_store import Calibration, CalibrationStore, read_calibration
-from xyt_core.dataset import read_dataset
-from xyt_core.drift import DriftModel, DriftObservation
-from xyt_core.kinematics import (
+from xyt_core.model.kinematics import (
     CameraParameters,
     KinematicParameters,
     joints_for_image_point,
     robot_to_image,
     tool_tip_position,
 )
-from xyt_core.procedures import CentroidSample, Joints
-from xyt_core.session import CalibrationSession, CalibrationState, IdentificationRunner, Refused
-from xyt_core.session_reanchor import ReanchorRequest, run_reanchor
-from xyt_core.session_runs import (
-    ClassicalRequest,
-    ValidateRequest,
-    run_classical,
-    run_validate,
-)
+from xyt_core.protocol.drift import DriftModel, DriftObservation
+from xyt_core.protocol.rig import CentroidSample, Joints
+from xyt_core.protocol.run_classical import ClassicalRequest, run_classical
+from xyt_core.protocol.run_reanchor import ReanchorRequest, run_reanchor
+from xyt_core.protocol.run_validate import ValidateRequest, run_validate
+from xyt_core.protocol.session import CalibrationSession, IdentificationRunner
+from xyt_core.protocol.state import CalibrationState, Refused
+from xyt_core.records.calibration import Calibration, read_calibration
+from xyt_core.records.dataset import read_dataset
+from xyt_core.records.store import CalibrationStore
 
 RUNNER = IdentificationRunner()
 T_REF = 293.15
@@ -169,7 +167,7 @@ def _truth_calibration() -> Calibration:
 
 def test_a_stored_drift_history_is_applied_after_loading(tmp_path):
     """A calibration YAML with a drift history: forward kinematics applies its estimate."""
-    from xyt_core.calibration_store import write_calibration
+    from xyt_core.records.calibration import write_calibration
 
     cov = tuple(tuple(r) for r in np.diag([1e-16, 1e-16, 1e-4, 1e-4]))
     model = DriftModel(t_ref_s=0.0, temperature_ref_k=T_REF)
@@ -200,9 +198,10 @@ def test_a_stored_drift_history_is_applied_after_loading(tmp_path):
 def test_the_applied_drift_estimate_moves_an_extended_model_and_widens_the_prediction(tmp_path):
     """compensated_with_covariance: the drift estimate's covariance goes into the predicted
     covariances (FK/IK/MoveToolTip), and an extended model's base moves with the offset."""
-    from xyt_core.calibration_store import write_calibration
-    from xyt_core.extended_model import ExtendedModel, ModelReference
-    from xyt_core.uncertainty import predict_tool_tip
+    from xyt_core.identification.extended_basis import ModelReference
+    from xyt_core.identification.extended_model import ExtendedModel
+    from xyt_core.model.prediction import predict_tool_tip
+    from xyt_core.records.calibration import write_calibration
 
     cov = tuple(tuple(r) for r in np.diag([4e-16, 4e-16, 1e-2, 1e-2]))
     model = DriftModel(t_ref_s=0.0, temperature_ref_k=T_REF)
@@ -319,7 +318,7 @@ def test_a_classical_validation_after_a_drift_feeds_the_drift_model_toward_the_t
     """settings.validation_drift: the validation's mean image error becomes a drift
     observation (the tool tip's offset at its Θ) that moves the estimate toward TOOL_D; off
     by default."""
-    from xyt_core.session import SessionSettings
+    from xyt_core.protocol.session import SessionSettings
 
     conditions = Conditions()
     state = CalibrationState(CalibrationStore(tmp_path / "store"), conditions=conditions)

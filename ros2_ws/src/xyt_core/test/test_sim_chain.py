@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from xyt_core.kinematics import KinematicParameters, tool_tip_position, tool_tip_position_dh
+from xyt_core.model.kinematics import KinematicParameters, tool_tip_position, tool_tip_position_dh
 from xyt_sim.budget import load_budget, zero_budget
 from xyt_sim.chain import Geometry, ideal_tool_tip, tool_tip
 from xyt_sim.errors import AxisShapes, BenchErrors, RotaryShapes, realise

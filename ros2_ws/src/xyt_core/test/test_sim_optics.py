@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from xyt_core.kinematics import CameraParameters, robot_to_image
+from xyt_core.model.kinematics import CameraParameters, robot_to_image
 from xyt_sim.budget import load_budget, zero_budget
 from xyt_sim.errors import realise
 from xyt_sim.optics import Camera, camera_drift, image_point, lens_displacement, renderer_arguments

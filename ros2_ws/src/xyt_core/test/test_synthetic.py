@@ -4,19 +4,18 @@ import math
 
 import numpy as np
 import pytest
-from xyt_core.kinematics import (
-    PAPER_CAMERA,
-    PAPER_CLASSICAL_KINEMATICS,
-    PAPER_SELF_CALIBRATION,
-    robot_to_image,
-    tool_tip_position,
-)
-from xyt_core.synthetic import (
+from xyt_core.model.kinematics import robot_to_image, tool_tip_position
+from xyt_core.model.paper import (
     IMAGE_CENTRE_PX,
     IMAGE_HEIGHT_PX,
     IMAGE_WIDTH_PX,
-    NO_NOISE,
+    PAPER_CAMERA,
+    PAPER_CLASSICAL_KINEMATICS,
+    PAPER_SELF_CALIBRATION,
     SPHERE_DIAMETER_M,
+)
+from xyt_core.protocol.synthetic import (
+    NO_NOISE,
     NoiseModel,
     classical_dataset,
     classical_trajectory,

@@ -15,23 +15,12 @@ from sim_bench_data import (
     validate,
     validation_targets,
 )
-from xyt_core.calibration_store import Calibration, CalibrationError, read_calibration
-from xyt_core.drift import (
-    DriftError,
-    DriftModel,
-    DriftObservation,
-    design_reanchor,
-    estimate_reanchor,
-)
-from xyt_core.extended_model import (
-    ClassicalData,
-    classical_extended_trajectory,
-    fit_extended,
-    select_model,
-)
-from xyt_core.identification import identify_classical
-from xyt_core.kinematics import joints_for_image_point, robot_to_image, tool_tip_position
-from xyt_core.uncertainty import (
+from xyt_core.identification.extended_fit import ClassicalData
+from xyt_core.identification.extended_model import classical_extended_trajectory, fit_extended
+from xyt_core.identification.extended_selection import select_model
+from xyt_core.identification.solver import identify_classical
+from xyt_core.model.kinematics import joints_for_image_point, robot_to_image, tool_tip_position
+from xyt_core.model.uncertainty import (
     Repeatability,
     centroid_noise_sigma,
     classical_covariance_with_scale,
@@ -39,6 +28,15 @@ from xyt_core.uncertainty import (
     image_point_covariance,
     tool_tip_covariance,
 )
+from xyt_core.protocol.drift import (
+    DriftError,
+    DriftModel,
+    DriftObservation,
+    design_reanchor,
+    estimate_reanchor,
+)
+from xyt_core.records.calibration import Calibration, read_calibration
+from xyt_core.records.calibration_checks import CalibrationError
 from xyt_sim.budget import load_budget
 from xyt_sim.errors import realise
 
@@ -211,7 +209,7 @@ def test_a_plain_yaml_from_before_loads_and_moves_the_tool_tip_as_before(tmp_pat
     path.write_text(OLD_YAML)
     cal = read_calibration(path)
     assert cal.extended_model is None and cal.drift_model is None and cal.extended() is None
-    from xyt_core.kinematics import CameraParameters, KinematicParameters
+    from xyt_core.model.kinematics import CameraParameters, KinematicParameters
 
     kin = KinematicParameters(cal.gamma, cal.length, cal.tau)
     cam = CameraParameters(cal.scale, cal.zeta, cal.u0, cal.v0)
@@ -236,7 +234,7 @@ def test_the_extended_and_drift_sections_ride_in_the_calibration_yaml(tmp_path):
     cal = Calibration.from_identification(res).with_updates(
         extended_model=model.to_dict(), drift_model=drift.to_dict()
     )
-    from xyt_core.calibration_store import write_calibration
+    from xyt_core.records.calibration import write_calibration
 
     path = write_calibration(tmp_path / "c.yaml", cal)
     back = read_calibration(path)
@@ -251,7 +249,7 @@ def test_the_extended_and_drift_sections_ride_in_the_calibration_yaml(tmp_path):
 
 def test_validation_helper_agrees_with_the_plain_model_on_a_perfect_bench():
     sim = SimBench(realise(load_budget("bench", scale=0.0), 1), centroid_sigma_px=0.0)
-    from xyt_core.kinematics import CameraParameters, KinematicParameters
+    from xyt_core.model.kinematics import CameraParameters, KinematicParameters
 
     kin = KinematicParameters(sim.geometry.gamma, sim.geometry.length, sim.geometry.tau)
     cam = CameraParameters(CAMERA.scale_m_per_px, CAMERA.zeta, CAMERA.u0, CAMERA.v0)

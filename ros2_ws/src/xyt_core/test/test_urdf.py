@@ -9,13 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from xyt_core.calibration_store import (
-    Calibration,
-    CalibrationStore,
-)
-from xyt_core.kinematics import (
-    PAPER_CAMERA,
-    PAPER_SELF_CALIBRATION,
+from xyt_core.model.kinematics import (
     CameraParameters,
     JointLimits,
     KinematicParameters,
@@ -23,7 +17,8 @@ from xyt_core.kinematics import (
     tool_tip_position,
     tool_tip_transform_dh,
 )
-from xyt_core.urdf import (
+from xyt_core.model.paper import PAPER_CAMERA, PAPER_SELF_CALIBRATION
+from xyt_core.model.urdf import (
     DRIVER_LIMITS,
     DRIVER_VELOCITIES,
     IMAGE_SIZE,
@@ -36,6 +31,8 @@ from xyt_core.urdf import (
     write_calibration_urdf,
     xacro_arguments,
 )
+from xyt_core.records.calibration import Calibration
+from xyt_core.records.store import CalibrationStore
 
 yourdfpy = pytest.importorskip("yourdfpy")
 xacro = pytest.importorskip("xacro")

@@ -3,7 +3,7 @@
   URDF of the XYTheta micropositioner (xyt): two prismatic stages X, Y and a rotary
   stage Theta carrying a tool tip, seen by a microscope camera. SI units (m, rad).
 
-  This file mirrors xyt_core.urdf.stage_urdf (the tests check that expanding
+  This file mirrors xyt_core.model.urdf.stage_urdf (the tests check that expanding
   it gives the same URDF); urdf/xyt_stage.urdf is its expansion with the defaults,
   the nominal values of the paper. Calibrated values: pass them as arguments, e.g.
     xacro xyt_stage.urdf.xacro gamma:=-0.0096 length:=8.69e-05 tau:=4.31

@@ -35,7 +35,7 @@ from action_msgs.msg import GoalStatus  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
-from xyt_core.names import JOINT_NAMES
+from xyt_core.model.names import JOINT_NAMES
 from xyt_interfaces.action import MoveJoints  # noqa: E402
 from xyt_interfaces.srv import GetControllerInfo  # noqa: E402
 from xyt_testing.ros import RosHarness, wait_for, wait_future  # noqa: E402

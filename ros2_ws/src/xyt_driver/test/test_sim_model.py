@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from xyt_core.kinematics import PAPER_SELF_CALIBRATION, UnreachableError, tool_tip_position
+from xyt_core.model.kinematics import UnreachableError, tool_tip_position
+from xyt_core.model.paper import PAPER_SELF_CALIBRATION
 from xyt_driver.sim_model import SimulatedStage, StageNoise
 
 NO_NOISE = StageNoise(0, 0, 0, 0, 0)

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from xyt_core.kinematics import PAPER_SELF_CALIBRATION, tool_tip_position
+from xyt_core.model.kinematics import tool_tip_position
+from xyt_core.model.paper import PAPER_SELF_CALIBRATION
 from xyt_driver.sim_model import SimulatedStage, StageNoise
 from xyt_sim.budget import load_budget
 from xyt_sim.chain import Geometry, tool_tip

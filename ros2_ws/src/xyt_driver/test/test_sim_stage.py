@@ -18,7 +18,7 @@ from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
-from xyt_core.kinematics import KinematicParameters, tool_tip_position  # noqa: E402
+from xyt_core.model.kinematics import KinematicParameters, tool_tip_position  # noqa: E402
 from xyt_interfaces.action import MoveJoints, Reference  # noqa: E402
 from xyt_interfaces.srv import GetControllerInfo  # noqa: E402
 from xyt_testing.ros import NodeProcess, RosHarness, wait_for  # noqa: E402

@@ -16,7 +16,7 @@ from geometry_msgs.msg import PointStamped  # noqa: E402
 from rcl_interfaces.srv import GetParameters  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState, Temperature  # noqa: E402
-from xyt_core.kinematics import PAPER_SELF_CALIBRATION  # noqa: E402
+from xyt_core.model.paper import PAPER_SELF_CALIBRATION  # noqa: E402
 from xyt_interfaces.action import MoveJoints  # noqa: E402
 from xyt_sim.budget import load_budget  # noqa: E402
 from xyt_sim.chain import Geometry, tool_tip  # noqa: E402

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from xyt_core.urdf import DRIVER_LIMITS, DRIVER_VELOCITIES, limits_from_driver_config
+from xyt_core.model.urdf import DRIVER_LIMITS, DRIVER_VELOCITIES, limits_from_driver_config
 
 DRIVER_YAML = Path(__file__).resolve().parents[1] / "config" / "driver.yaml"
 

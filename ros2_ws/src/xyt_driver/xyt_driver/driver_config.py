@@ -10,8 +10,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from xyt_core.errors import ParameterError
-from xyt_core.names import AXES
+from xyt_core.model.names import AXES
+from xyt_core.records.errors import ParameterError
 
 from xyt_driver.pi_gcs import REFERENCE_METHODS
 

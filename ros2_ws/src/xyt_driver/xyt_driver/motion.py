@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Protocol
 
-from xyt_core.kinematics import JointLimits, UnreachableError
+from xyt_core.model.kinematics import JointLimits, UnreachableError
 
 Log = Callable[[str, str], None]  # (level, message); level: info, warn, error
 

@@ -15,7 +15,7 @@ import math
 import threading
 from collections.abc import Sequence
 
-from xyt_core.names import AXES, JOINT_NAMES
+from xyt_core.model.names import AXES, JOINT_NAMES
 
 from xyt_driver.motion import BackendError, Clock, JointInfo, JointReading
 from xyt_driver.sim_model import SimulatedStage

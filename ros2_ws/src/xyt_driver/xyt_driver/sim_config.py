@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import math
 
-from xyt_core.kinematics import JointLimits, KinematicParameters
-from xyt_core.names import AXES
+from xyt_core.model.kinematics import JointLimits, KinematicParameters
+from xyt_core.model.names import AXES
 from xyt_sim.budget import ErrorBudget, budget_from_parameters
 
 from xyt_driver.sim_model import SimulatedStage, StageNoise

@@ -31,12 +31,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from xyt_core.kinematics import (
-    PAPER_SELF_CALIBRATION,
-    JointLimits,
-    KinematicParameters,
-)
-from xyt_core.names import AXES
+from xyt_core.model.kinematics import JointLimits, KinematicParameters
+from xyt_core.model.names import AXES
+from xyt_core.model.paper import PAPER_SELF_CALIBRATION
 from xyt_sim.budget import ErrorBudget, load_budget
 from xyt_sim.chain import Geometry, tool_tip
 from xyt_sim.errors import BenchErrors, realise

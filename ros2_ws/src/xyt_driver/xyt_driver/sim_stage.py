@@ -50,7 +50,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, Temperature
 from xyt_common.node_runner import parameter_help, run_node
 from xyt_common.rclpy_fixes import take_over_clock
-from xyt_core.names import AXES, JOINT_NAMES
+from xyt_core.model.names import AXES, JOINT_NAMES
 from xyt_sim.budget import ErrorBudget
 
 from xyt_driver.motion import MotionController, Outcome, SimClock

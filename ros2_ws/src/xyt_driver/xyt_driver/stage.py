@@ -20,7 +20,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from xyt_core.names import JOINT_NAMES
+from xyt_core.model.names import JOINT_NAMES
 
 from xyt_driver.axes import (
     Axis,

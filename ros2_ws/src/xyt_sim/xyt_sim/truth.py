@@ -3,6 +3,7 @@ residuals to causes."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +19,7 @@ from xyt_sim.errors import (
 from xyt_sim.optics import camera_drift
 from xyt_sim.thermal import delta_temperature
 
-__all__ = ["ErrorState", "error_state"]
+__all__ = ["ErrorState", "encoder_frame_truth", "error_state"]
 
 
 @dataclass(frozen=True)
@@ -101,3 +102,22 @@ def error_state(
         ideal_tip_m=pair(ideal),
         tip_error_m=pair(tip - ideal),
     )
+
+
+def encoder_frame_truth(truth: Mapping[str, float]) -> dict[str, float]:
+    """The truth in the frame the encoders see: u0, v0 shifted by the half backlash.
+
+    `truth` holds the simulator's true parameters (``scale`` [m/px], ``zeta`` [rad],
+    ``u0``, ``v0`` [px], ``backlash`` [m]). The readings lead the platform by (b/2, b/2),
+    so w = (1/λ) R (p_reading − (b/2, b/2)) + w0 and the image origin a calibration
+    identifies from readings is w0_enc = w0 − (1/λ) R (b/2, b/2) (eq. 8; R the planar
+    block of Rot_z(ζ) Rot_y(π)). The other values are returned as they are.
+    """
+    half = 0.5 * truth.get("backlash", 0.0)
+    c, s = np.cos(truth["zeta"]), np.sin(truth["zeta"])
+    rotation = np.array([[-c, -s], [-s, c]])
+    shift = rotation @ np.array([half, half]) / truth["scale"]
+    out = dict(truth)
+    out["u0"] = truth["u0"] - float(shift[0])
+    out["v0"] = truth["v0"] - float(shift[1])
+    return out

@@ -141,7 +141,7 @@ SECRET = "SECRET-CONTENT-NEVER-QUOTED"
 
 def _calibration_text(**parameters: str) -> str:
     """A physical calibration's YAML with some parameters replaced by raw YAML text."""
-    from xyt_core.calibration_store import Calibration, calibration_yaml
+    from xyt_core.records.calibration import Calibration, calibration_yaml
 
     text = calibration_yaml(
         Calibration(method="self", gamma=0.01, length=0.012, tau=1.0, scale=1.2e-6)
@@ -158,9 +158,9 @@ def make_bad_files(folder: Path, killed_bag: Callable[[Path, Any], Path] | None 
     killed_bag(sessions, dataset): writes a truncated session bag of the dataset
     into the sessions folder and returns it (bags are a higher layer's business).
     """
-    from xyt_core.calibration_store import Calibration, calibration_yaml
-    from xyt_core.dataset import read_dataset
-    from xyt_core.synthetic import self_calibration_dataset
+    from xyt_core.protocol.synthetic import self_calibration_dataset
+    from xyt_core.records.calibration import Calibration, calibration_yaml
+    from xyt_core.records.dataset import read_dataset
 
     work = Path(folder)
     data = work / "data"

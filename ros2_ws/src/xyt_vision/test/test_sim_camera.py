@@ -17,7 +17,8 @@ from rcl_interfaces.srv import GetParameters  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
-from xyt_core.kinematics import PAPER_CAMERA, image_to_robot, robot_to_image  # noqa: E402
+from xyt_core.model.kinematics import image_to_robot, robot_to_image  # noqa: E402
+from xyt_core.model.paper import PAPER_CAMERA  # noqa: E402
 from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
 from xyt_vision.centroid import find_sphere  # noqa: E402
 from xyt_vision.image_convert import image_to_array  # noqa: E402

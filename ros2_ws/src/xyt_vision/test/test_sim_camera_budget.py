@@ -11,7 +11,8 @@ from geometry_msgs.msg import PointStamped  # noqa: E402
 from rcl_interfaces.srv import GetParameters  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
-from xyt_core.kinematics import PAPER_CAMERA, image_to_robot, robot_to_image  # noqa: E402
+from xyt_core.model.kinematics import image_to_robot, robot_to_image  # noqa: E402
+from xyt_core.model.paper import PAPER_CAMERA  # noqa: E402
 from xyt_sim.budget import load_budget  # noqa: E402
 from xyt_sim.errors import realise  # noqa: E402
 from xyt_sim.optics import Camera, image_point, renderer_arguments  # noqa: E402

@@ -43,8 +43,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from sensor_msgs.msg import CameraInfo, Image
 from xyt_common.guard import guard_subscription
 from xyt_common.node_runner import parameter_help, run_node
-from xyt_core.errors import ParameterError
-from xyt_core.kinematics import PAPER_CAMERA
+from xyt_core.model.paper import PAPER_CAMERA
+from xyt_core.records.errors import ParameterError
 from xyt_sim.budget import ErrorBudget, budget_from_parameters
 from xyt_sim.errors import realise
 from xyt_sim.optics import Camera, renderer_arguments

@@ -36,7 +36,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Image
 from xyt_common.guard import describe, guard_subscription
 from xyt_common.node_runner import parameter_help, run_node
-from xyt_core.errors import ParameterError, bounded
+from xyt_core.records.errors import ParameterError
+from xyt_core.records.text import bounded
 from xyt_interfaces.msg import Centroid
 
 from xyt_vision.centroid import (

@@ -1,0 +1,1 @@
+"""design: see docs/architecture.md."""

@@ -1,0 +1,42 @@
+"""Message text bounded for a response, a log or an exception (no ROS import).
+
+Error messages that reach a service response, an action result or a log must stay
+short and must not echo what a file or a request holds: `bounded` cuts any text to
+one printable line of at most a given number of characters, `bounded_path` does so
+for a path keeping its end. The one home of text bounding in the workspace.
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = ["ELLIPSIS", "MESSAGE_LIMIT", "bounded", "bounded_path"]
+
+#: Longest error message (characters) the readers of xyt_core produce.
+MESSAGE_LIMIT = 200
+#: What marks a cut by default.
+ELLIPSIS = "..."
+
+
+def bounded(text: object, limit: int = MESSAGE_LIMIT, *, mark: str = ELLIPSIS) -> str:
+    """`text` as one printable line of at most `limit` characters (cut with `mark`).
+
+    Control characters (newlines, escapes, NUL) become spaces; str() of a non-string.
+    """
+    if limit < len(mark) + 1:
+        raise ValueError(f"limit must be >= {len(mark) + 1}, got {limit}")
+    s = text if isinstance(text, str) else str(text)
+    if len(s) > 4 * limit:  # do not scan a giant string just to cut it
+        s = s[: 4 * limit]
+    s = "".join(c if c.isprintable() else " " for c in s)
+    if len(s) <= limit:
+        return s
+    return s[: limit - len(mark)] + mark
+
+
+def bounded_path(path: str | os.PathLike[str], limit: int = 80) -> str:
+    """A path for a message: one line, at most `limit` characters, keeping its end."""
+    text = bounded(os.fspath(path), 4 * limit)
+    if len(text) <= limit:
+        return text
+    return ELLIPSIS + text[len(text) - (limit - len(ELLIPSIS)) :]
