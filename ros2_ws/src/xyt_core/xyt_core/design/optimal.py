@@ -128,17 +128,35 @@ def _uniform_self(
         x, y = np.asarray(x), np.asarray(y)
         if limits is not None and not np.all(limits.contains(x, y, theta)):
             return None
-        cov = covariance_from_information(
-            self_calibration_information(x, y, theta, prior, camera, noise, frames), 3
-        )
-        bench = timing.sequence_s(x, y, theta, frames)
-        return _family(
-            SELF_PARAMETER_NAMES, cov, x, y, theta, frames, bench, target, max_bench_s,
-            order=list(range(n)), shape="evenly spaced",
-        )  # fmt: skip
+        info = self_calibration_information(x, y, theta, prior, camera, noise, frames)
+        return _in_order(SELF_PARAMETER_NAMES, info, 3, (x, y, theta), n, frames, timing,
+                         target, max_bench_s, "evenly spaced")  # fmt: skip
 
     return _count_search(family, 3, len(reference), reference, target, n_points, max_points,
                          max_bench_s, step=lambda n: 1)  # fmt: skip
+
+
+def _in_order(
+    names: tuple[str, ...],
+    information: np.ndarray,
+    p: int,
+    joints: tuple[np.ndarray, np.ndarray, np.ndarray],
+    n: int,
+    frames: int,
+    timing: BenchTiming,
+    target: np.ndarray | None,
+    max_bench_s: float | None,
+    shape: str,
+) -> dict[str, Any] | None:
+    """A family of `n` poses measured in the order given: its covariance (`p`
+    parameters' information), bench seconds and `_family` record."""
+    x, y, theta = joints
+    cov = covariance_from_information(information, p)
+    bench = timing.sequence_s(x, y, theta, frames)
+    return _family(
+        names, cov, x, y, theta, frames, bench, target, max_bench_s,
+        order=list(range(n)), shape=shape,
+    )  # fmt: skip
 
 
 def paper_self_calibration_design(
@@ -374,14 +392,9 @@ def _squares_classical(
         if not (np.all((w[:, 0] >= lo_u) & (w[:, 0] <= hi_u))
                 and np.all((w[:, 1] >= lo_v) & (w[:, 1] <= hi_v))):  # fmt: skip
             return None
-        cov = covariance_from_information(
-            classical_information(x, y, theta, prior, camera, noise, frames), 6
-        )
-        bench = timing.sequence_s(x, y, theta, frames)
-        return _family(
-            CLASSICAL_PARAMETER_NAMES, cov, x, y, theta, frames, bench, target, max_bench_s,
-            order=list(range(n)), shape="paper squares",
-        )  # fmt: skip
+        info = classical_information(x, y, theta, prior, camera, noise, frames)
+        return _in_order(CLASSICAL_PARAMETER_NAMES, info, 6, (x, y, theta), n, frames, timing,
+                         target, max_bench_s, "paper squares")  # fmt: skip
 
     return _count_search(family, 5, len(reference), reference, target, n_points, max_points,
                          max_bench_s, step=lambda n: 1)  # fmt: skip

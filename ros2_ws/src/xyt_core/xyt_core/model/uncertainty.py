@@ -334,14 +334,24 @@ def extended_image_covariance(
 ) -> np.ndarray:
     """Predicted covariance (N, 2, 2) [px²] of the image point of an extended model."""
     x, y, theta = _joints(x, y, theta)
-    jac = model.image_jacobian(x, y, theta)
-    out = jac @ model.covariance_matrix() @ np.swapaxes(jac, -1, -2)
+    rep = None
     if repeatability is not None:
         rot = image_rotation(float(model.base[3]))
         rq = repeatability_covariance(x, y, theta, model.kinematics, repeatability)
-        out = out + rot @ rq @ rot.T / model.scale**2
-    if drift_covariance_px2 is not None:
-        out = out + np.asarray(drift_covariance_px2, float)
+        rep = rot @ rq @ rot.T / model.scale**2
+    return _propagated(model, model.image_jacobian(x, y, theta), rep, drift_covariance_px2)
+
+
+def _propagated(
+    model: ExtendedModel, jac: np.ndarray, rep: np.ndarray | None, drift: np.ndarray | None
+) -> np.ndarray:
+    """J Σ Jᵀ of the extended model's covariance, plus the repeatability's and the drift's
+    covariances when given (in that order)."""
+    out = jac @ model.covariance_matrix() @ np.swapaxes(jac, -1, -2)
+    if rep is not None:
+        out = out + rep
+    if drift is not None:
+        out = out + np.asarray(drift, float)
     return out
 
 
@@ -355,13 +365,10 @@ def extended_tool_tip_covariance(
 ) -> np.ndarray:
     """Predicted covariance (N, 2, 2) [m²] of the robot-frame tip of an extended model."""
     x, y, theta = _joints(x, y, theta)
-    jac = model.tool_tip_jacobian(x, y, theta)
-    out = jac @ model.covariance_matrix() @ np.swapaxes(jac, -1, -2)
+    rep = None
     if repeatability is not None:
-        out = out + repeatability_covariance(x, y, theta, model.kinematics, repeatability)
-    if drift_covariance_m2 is not None:
-        out = out + np.asarray(drift_covariance_m2, float)
-    return out
+        rep = repeatability_covariance(x, y, theta, model.kinematics, repeatability)
+    return _propagated(model, model.tool_tip_jacobian(x, y, theta), rep, drift_covariance_m2)
 
 
 #: fewest measurements ``centroid_noise_sigma`` accepts (one difference)
