@@ -1,4 +1,4 @@
-# One estimate of the calibration's drift (xyt_core.drift), published on
+# One estimate of the calibration's drift (xyt_core.protocol.drift), published on
 # /xyt_calibration/drift after each re-anchor or drift check (latched history).
 std_msgs/Header header     # stamp: when the poses were measured
 string source              # "reanchor", "check" or "sequence"
