@@ -36,7 +36,7 @@ import os
 from dataclasses import asdict, dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -52,6 +52,9 @@ from xyt_core.records.calibration_checks import (
 from xyt_core.records.data_roots import atomic_write
 from xyt_core.records.errors import read_text_file
 from xyt_core.records.text import bounded, bounded_path
+
+if TYPE_CHECKING:
+    from xyt_core.identification.extended_model import ExtendedModel
 
 __all__ = [
     "FORMAT",
@@ -109,7 +112,8 @@ class Calibration:
     drift_model: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
-        validate(self)
+        # the extended model parsed once, when the record is made (the dict is its YAML)
+        object.__setattr__(self, "_extended", validate(self))
 
     # -- views --------------------------------------------------------------------------
 
@@ -130,13 +134,10 @@ class Calibration:
         """True when lambda, zeta, u0, v0 relate the robot frame and the image (eq. 8)."""
         return all(math.isfinite(v) for v in (self.scale, self.zeta, self.u0, self.v0))
 
-    def extended(self) -> Any:
-        """The extended error model (``extended_model.ExtendedModel``), or None (plain)."""
-        if self.extended_model is None:
-            return None
-        from xyt_core.identification.extended_model import ExtendedModel
-
-        return ExtendedModel.from_dict(self.extended_model)
+    def extended(self) -> ExtendedModel | None:
+        """The extended error model (``extended_model.ExtendedModel``), or None (plain):
+        parsed once when the record was made (an ExtendedModel is immutable)."""
+        return self.__dict__["_extended"]
 
     def sigma(self, name: str) -> float:
         """Standard deviation of one identified parameter (NaN when not identified)."""

@@ -8,12 +8,15 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from xyt_core.model.parameters import PARAMETER_NAMES
 from xyt_core.records.text import bounded
+
+if TYPE_CHECKING:
+    from xyt_core.identification.extended_model import ExtendedModel
 
 __all__ = [
     "ANGLE_INTERVALS",
@@ -75,8 +78,11 @@ def _wrap(value: float, lo: float, hi: float) -> float:
     return lo if wrapped >= hi else wrapped
 
 
-def validate(cal: Any) -> None:
-    """Check (and wrap the angles of) a Calibration; CalibrationError names the field."""
+def validate(cal: Any) -> ExtendedModel | None:
+    """Check (and wrap the angles of) a Calibration; CalibrationError names the field.
+
+    Returns its extended model parsed (None: a plain calibration), which the record keeps
+    as its typed view (`Calibration.extended`)."""
     put = object.__setattr__  # the dataclass is frozen
     if not isinstance(cal.method, str) or cal.method not in METHODS:
         raise CalibrationError(f"method must be one of {METHODS}")
@@ -129,20 +135,21 @@ def validate(cal: Any) -> None:
     if not isinstance(cal.extra, dict):
         raise CalibrationError(f"extra must be a mapping, got {kind_of(cal.extra)}")
     _check_extra(cal.extra)
-    _check_sections(cal)
+    return _check_sections(cal)
 
 
-def _check_sections(cal: Any) -> None:
+def _check_sections(cal: Any) -> ExtendedModel | None:
     """The optional extended_model / drift_model sections parse (their own checks)."""
     from xyt_core.identification.extended_basis import ExtendedModelError
     from xyt_core.identification.extended_model import ExtendedModel
     from xyt_core.protocol.drift import DriftError, DriftModel
 
+    extended = None
     if cal.extended_model is not None:
         if cal.method != "classical":
             raise CalibrationError("extended_model needs a classical calibration (image terms)")
         try:
-            ExtendedModel.from_dict(cal.extended_model)
+            extended = ExtendedModel.from_dict(cal.extended_model)
         except ExtendedModelError as exc:
             raise CalibrationError(bounded(f"extended_model: {exc}")) from None
     if cal.drift_model is not None:
@@ -150,6 +157,7 @@ def _check_sections(cal: Any) -> None:
             DriftModel.from_dict(cal.drift_model)
         except DriftError as exc:
             raise CalibrationError(bounded(f"drift_model: {exc}")) from None
+    return extended
 
 
 def _checked_covariance(
