@@ -218,10 +218,10 @@ def format_table(header: list[str], rows: list[list[str]]) -> str:
 def combined_report(root: Path, truth: dict[str, float], steps: dict[str, StepOutcome]) -> Path:
     """One report folder gathering every step (datasets, calibrations, plots, summary)."""
     from xyt_common.calibration_msg import calibration_from_msg
-    from xyt_core.model.iso9283 import iso9283_summary
+    from xyt_core.model.iso9283 import ValidationSummary, iso9283_summary
     from xyt_core.model.kinematics import ScaleFactor
     from xyt_core.records.dataset import read_dataset
-    from xyt_core.records.report import RunReport, ValidationSummary
+    from xyt_core.records.report import RunReport
 
     report = RunReport(root, "demo", truth={k: v for k, v in truth.items() if k in _DIGITS})
     scale = steps.get("scale")

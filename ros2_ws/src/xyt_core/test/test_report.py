@@ -6,7 +6,7 @@ import matplotlib.image
 import numpy as np
 import pytest
 from xyt_core.identification.solver import identify_classical, identify_self_calibration
-from xyt_core.model.iso9283 import iso9283_summary
+from xyt_core.model.iso9283 import ValidationSummary, iso9283_summary
 from xyt_core.model.kinematics import ScaleFactor
 from xyt_core.model.paper import (
     PAPER_CAMERA,
@@ -17,7 +17,7 @@ from xyt_core.model.paper import (
 from xyt_core.model.parameters import format_parameter
 from xyt_core.protocol.synthetic import classical_dataset, self_calibration_dataset
 from xyt_core.records.calibration import Calibration, read_calibration
-from xyt_core.records.report import RunReport, ValidationSummary, parameter_table
+from xyt_core.records.report import RunReport, parameter_table
 
 TRUTH = {
     "gamma": PAPER_SELF_CALIBRATION.gamma,

@@ -50,7 +50,6 @@ if TYPE_CHECKING:
 __all__ = [
     "DRIVER_LIMITS",
     "DRIVER_VELOCITIES",
-    "IMAGE_SIZE",
     "JOINT_NAMES",
     "LINK_NAMES",
     "NOMINAL_CAMERA",

@@ -14,7 +14,7 @@ import numpy as np
 
 from xyt_core.identification.extended_basis import ROBOT_TERMS
 from xyt_core.identification.extended_model import ExtendedModel
-from xyt_core.model.iso9283 import iso9283_summary
+from xyt_core.model.iso9283 import ValidationSummary, iso9283_summary
 from xyt_core.model.kinematics import (
     CameraParameters,
     UnreachableError,
@@ -53,7 +53,7 @@ from xyt_core.protocol.sequences import (
 from xyt_core.protocol.session import CalibrationSession, ProgressEvent
 from xyt_core.protocol.state import CalibrationNotes, Refused, camera_of, kinematics_of
 from xyt_core.records.calibration import Calibration
-from xyt_core.records.report import RunReport, ValidationSummary
+from xyt_core.records.report import RunReport
 
 __all__ = [
     "ValidateRequest",
