@@ -13,7 +13,7 @@ Services: ``identify``, ``get_calibration``, ``load_calibration``,
 ``save_calibration``, ``forward_kinematics``, ``inverse_kinematics``
 (`calibration_services`). Topics: `calibration_outputs`.
 
-The node is wiring: the runs are `xyt_core.protocol.run_common` on a ROS-free
+The node is wiring: the runs are `xyt_core.protocol.run_*` on a ROS-free
 `xyt_core.protocol.session.CalibrationSession`; each action callback here turns the goal into
 the run's request, the session's progress into feedback and its outcome (or the
 partial result of a failure) into the result. The rig (`calibration_io.RosRig`) moves
