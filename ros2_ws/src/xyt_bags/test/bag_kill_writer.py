@@ -12,7 +12,8 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-from xyt_bags.bag import BagWriter, default_message, ns_to_stamp
+from xyt_bags.bag_typestore import default_message, ns_to_stamp
+from xyt_bags.bag_writer import BagWriter
 
 START_NS = 1_700_000_000_000_000_000
 PERIOD_NS = 20_000_000  # 50 Hz

@@ -15,19 +15,25 @@ from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.rosbag2 import Reader, Writer
 from rosbags.rosbag2 import StoragePlugin as Plugin
 from rosbags.typesys import Stores, get_typestore
-from xyt_bags import bag
-from xyt_bags.bag import (
+from xyt_bags.bag_format import (
+    BagDecodeError,
+    BagError,
     BagExistsError,
     BagMetadataError,
     BagNotFoundError,
-    BagReader,
     BagStorageError,
-    BagWriter,
     UnknownMessageTypeError,
     UnsupportedStorageError,
+    offered_qos,
+)
+from xyt_bags.bag_reader import BagReader
+from xyt_bags.bag_typestore import (
     default_message,
+    find_interface_dir,
+    ns_to_stamp,
     session_typestore,
 )
+from xyt_bags.bag_writer import BagWriter
 
 TS = session_typestore()
 PROJECT_TYPES = sorted(n for n in TS.fielddefs if n.startswith("xyt_interfaces/"))
@@ -126,7 +132,7 @@ def image(height: int = 768, width: int = 1024, seed: int = 1):
         "sensor_msgs/msg/Image",
         header=default_message(
             "std_msgs/msg/Header",
-            stamp=bag.ns_to_stamp(1_700_000_000_123_456_789),
+            stamp=ns_to_stamp(1_700_000_000_123_456_789),
             frame_id="camera_optical_frame",
         ),
         height=height,
@@ -141,7 +147,7 @@ def image(height: int = 768, width: int = 1024, seed: int = 1):
 def joint_state():
     return default_message(
         "sensor_msgs/msg/JointState",
-        header=default_message("std_msgs/msg/Header", stamp=bag.ns_to_stamp(42_000_000_001)),
+        header=default_message("std_msgs/msg/Header", stamp=ns_to_stamp(42_000_000_001)),
         name=["stage_x_joint", "stage_y_joint", "stage_theta_joint"],
         position=np.array([1.5e-3, -2.0e-4, 0.7]),
         velocity=np.array([], dtype=np.float64),
@@ -150,7 +156,7 @@ def joint_state():
 
 
 def test_interface_types_cover_every_definition_file():
-    root = bag.find_interface_dir()
+    root = find_interface_dir()
     for path in (root / "msg").glob("*.msg"):
         assert f"xyt_interfaces/msg/{path.stem}" in TS.fielddefs
     for path in (root / "srv").glob("*.srv"):
@@ -171,7 +177,7 @@ def test_interface_dir_from_environment(tmp_path, monkeypatch):
     (tmp_path / "msg").mkdir()
     (tmp_path / "msg" / "Only.msg").write_text("float64 x\n")
     monkeypatch.setenv("XYT_INTERFACES_DIR", str(tmp_path))
-    assert bag.find_interface_dir() == tmp_path
+    assert find_interface_dir() == tmp_path
     store = session_typestore(tmp_path)
     assert "xyt_interfaces/msg/Only" in store.fielddefs
 
@@ -306,7 +312,7 @@ def test_reader_lists_topics_and_decodes(tmp_path):
         assert list(js.message.name) == ["stage_x_joint", "stage_y_joint", "stage_theta_joint"]
         raw = list(reader.messages(decode=False))
         assert all(m.message is None for m in raw)
-        with pytest.raises(bag.BagError, match="no topic"):
+        with pytest.raises(BagError, match="no topic"):
             list(reader.messages(["/nope"]))
 
 
@@ -332,10 +338,10 @@ def test_writer_errors_name_the_problem(tmp_path):
     with BagWriter(tmp_path / "b") as w:
         with pytest.raises(UnknownMessageTypeError, match="my_pkg/msg/Thing.*'/thing'"):
             w.add_topic("/thing", "my_pkg/msg/Thing")
-        with pytest.raises(bag.BagError, match="not declared"):
+        with pytest.raises(BagError, match="not declared"):
             w.write("/xyt/centroid", default_message("xyt_interfaces/msg/Centroid"), 1)
         w.add_topic("/xyt/centroid", "xyt_interfaces/msg/Centroid")
-        with pytest.raises(bag.BagError, match="declared twice"):
+        with pytest.raises(BagError, match="declared twice"):
             w.add_topic("/xyt/centroid", "xyt_interfaces/msg/Centroid")
 
 
@@ -380,8 +386,8 @@ def jazzy_bag(root: Path, storage: str = "mcap") -> Path:
     tmp = root / "tmp"
     ext = {"mcap": ".mcap", "sqlite3": ".db3"}[storage]
     plugin = {"mcap": Plugin.MCAP, "sqlite3": Plugin.SQLITE3}[storage]
-    qos_rel = bag.offered_qos()
-    qos_latched = bag.offered_qos(durability="transient_local")
+    qos_rel = offered_qos()
+    qos_latched = offered_qos(durability="transient_local")
     topics = [
         ("/xyt/joint_states", "sensor_msgs/msg/JointState", qos_rel, "reliable", "volatile"),
         (
@@ -613,7 +619,7 @@ def test_invalid_cdr_names_topic_and_type(tmp_path):
     with BagWriter(path) as w:
         w.add_topic("/xyt/joint_states", "sensor_msgs/msg/JointState")
         w.write_raw("/xyt/joint_states", b"\x00\x01\x00\x00\xff\xff", 1)
-    with BagReader(path) as reader, pytest.raises(bag.BagDecodeError, match="JointState.*joint"):
+    with BagReader(path) as reader, pytest.raises(BagDecodeError, match="JointState.*joint"):
         list(reader.messages())
 
 

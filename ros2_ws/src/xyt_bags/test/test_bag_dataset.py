@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from xyt_bags import bag
 from xyt_bags.bag_dataset import (
     CALIBRATION_TOPIC,
     MEASUREMENT_TOPIC,
@@ -15,6 +14,8 @@ from xyt_bags.bag_dataset import (
     read_session,
     write_session_bag,
 )
+from xyt_bags.bag_format import BagError
+from xyt_bags.bag_writer import BagWriter
 from xyt_core.calibration_store import Calibration
 from xyt_core.dataset import DatasetWriter, read_dataset
 from xyt_core.synthetic import classical_dataset, self_calibration_dataset
@@ -110,18 +111,18 @@ def test_classical_session_round_trip(tmp_path):
 
 def test_bag_without_measurements(tmp_path):
     path = tmp_path / "b"
-    with bag.BagWriter(path) as w:
+    with BagWriter(path) as w:
         w.add_topic("/xyt/joint_states", "sensor_msgs/msg/JointState")
-    with pytest.raises(bag.BagError, match=MEASUREMENT_TOPIC):
+    with pytest.raises(BagError, match=MEASUREMENT_TOPIC):
         measurements_from_bag(path)
 
 
 def test_wrong_type_on_measurement_topic(tmp_path):
     path = tmp_path / "b"
-    with bag.BagWriter(path) as w:
+    with BagWriter(path) as w:
         w.add_topic(MEASUREMENT_TOPIC, "sensor_msgs/msg/JointState")
         w.add_topic(CALIBRATION_TOPIC, "xyt_interfaces/msg/Calibration")
-    with pytest.raises(bag.BagError, match="JointState.*expected xyt_interfaces/msg/Measurement"):
+    with pytest.raises(BagError, match="JointState.*expected xyt_interfaces/msg/Measurement"):
         measurements_from_bag(path)
 
 
@@ -172,7 +173,7 @@ def test_reidentify_classical_uses_the_recorded_scale(tmp_path):
     again = reidentify_from_bag(path, seed=4)
     np.testing.assert_array_equal(again.values, live.values)
     assert again.camera.scale == scale
-    with pytest.raises(bag.BagError, match="no 'self' measurements"):
+    with pytest.raises(BagError, match="no 'self' measurements"):
         reidentify_from_bag(path, method="self")
 
 
@@ -190,7 +191,7 @@ def test_reidentify_needs_to_know_what(tmp_path):
                 w.append(pose=n, x=float(syn.x[n]), y=float(syn.y[n]), theta=float(syn.theta[n]),
                          u=float(syn.u[n]), v=float(syn.v[n]), sequence=seq)  # fmt: skip
     path2 = write_session_bag(tmp_path / "bag2", read_dataset(both))
-    with pytest.raises(bag.BagError, match="say which method"):
+    with pytest.raises(BagError, match="say which method"):
         reidentify_from_bag(path2)
-    with pytest.raises(bag.BagError, match="no scale"):
+    with pytest.raises(BagError, match="no scale"):
         reidentify_from_bag(path2, method="classical")

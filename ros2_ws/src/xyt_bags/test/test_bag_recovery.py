@@ -17,18 +17,12 @@ from hypothesis import strategies as st
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
-from xyt_bags.bag import (
-    BagError,
-    BagMetadataError,
-    BagReader,
-    BagStorageError,
-    BagWriter,
-    default_message,
-    ns_to_stamp,
-    session_typestore,
-)
 from xyt_bags.bag_dataset import read_session, reidentify_from_bag, write_session_bag
+from xyt_bags.bag_format import BagError, BagMetadataError, BagStorageError
+from xyt_bags.bag_reader import BagReader
 from xyt_bags.bag_recovery import MCAP_MAGIC, scan_mcap
+from xyt_bags.bag_typestore import default_message, ns_to_stamp, session_typestore
+from xyt_bags.bag_writer import BagWriter
 from xyt_core.dataset import read_dataset
 
 HERE = Path(__file__).resolve().parent

@@ -18,7 +18,8 @@ from rosbags.highlevel import AnyReader  # noqa: E402
 from rosbags.interfaces import QosDurability, QosHistory, QosReliability  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 from sensor_msgs.msg import Image, JointState  # noqa: E402
-from xyt_bags.bag import BagReader, session_typestore  # noqa: E402
+from xyt_bags.bag_reader import BagReader  # noqa: E402
+from xyt_bags.bag_typestore import session_typestore  # noqa: E402
 from xyt_bags.record_session import DEFAULT_TOPICS, SessionRecorder  # noqa: E402
 from xyt_interfaces.msg import Calibration, Centroid, Measurement  # noqa: E402
 from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
@@ -263,8 +264,8 @@ def test_record_session_executable(ros, tmp_path):
 
 def test_definition_from_a_python_class_matches_the_typestore():
     from rosbags.typesys.store import Typestore
-    from xyt_bags.bag import _types_from_definition
     from xyt_bags.bag_ros import definition_from_class
+    from xyt_bags.bag_typestore import types_from_definition as _types_from_definition
 
     store = session_typestore()
     cases = [

@@ -12,8 +12,9 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Image, JointState  # noqa: E402
-from xyt_bags import bag  # noqa: E402
-from xyt_bags.bag import BagWriter, default_message, ns_to_stamp  # noqa: E402
+from xyt_bags.bag_format import BagError, UnknownMessageTypeError  # noqa: E402
+from xyt_bags.bag_typestore import default_message, ns_to_stamp  # noqa: E402
+from xyt_bags.bag_writer import BagWriter  # noqa: E402
 from xyt_bags.replay_session import SessionPlayer  # noqa: E402
 from xyt_interfaces.msg import Calibration, Measurement  # noqa: E402
 from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
@@ -167,19 +168,17 @@ def test_clock_is_the_bags_time(ros_sim_time, tmp_path):
 
 def test_errors_name_the_problem(player_node, tmp_path):
     path = make_bag(tmp_path / "b", n=2)
-    with pytest.raises(bag.BagError, match=r"no topic\(s\) \['/nope'\]"):
+    with pytest.raises(BagError, match=r"no topic\(s\) \['/nope'\]"):
         SessionPlayer(player_node, path, topics=["/nope"])
-    with pytest.raises(bag.BagError, match="past the bag's end"):
+    with pytest.raises(BagError, match="past the bag's end"):
         SessionPlayer(player_node, path, start_offset=10.0)
     with pytest.raises(ValueError, match="rate"):
         SessionPlayer(player_node, path, rate=0.0)
-    with bag.BagWriter(tmp_path / "other") as w:  # a type with no Python module here
+    with BagWriter(tmp_path / "other") as w:  # a type with no Python module here
         w.add_topic(
             "/other", "other_pkg/msg/Reading", msgdef="float64 value\n", type_hash="RIHS01_0"
         )
-    with pytest.raises(
-        bag.UnknownMessageTypeError, match="'other_pkg/msg/Reading' on topic '/other'"
-    ):
+    with pytest.raises(UnknownMessageTypeError, match="'other_pkg/msg/Reading' on topic '/other'"):
         SessionPlayer(player_node, tmp_path / "other")
 
 

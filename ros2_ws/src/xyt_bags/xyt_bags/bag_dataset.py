@@ -32,15 +32,11 @@ from xyt_common.calibration_msg import calibration_from_msg
 from xyt_core.calibration_store import METHODS, Calibration
 from xyt_core.dataset import FORMAT_VERSION, UNITS, Dataset
 
-from .bag import (
-    BagError,
-    BagReader,
-    BagRecovery,
-    BagWriter,
-    default_message,
-    ns_to_stamp,
-    stamp_to_ns,
-)
+from .bag_format import BagError
+from .bag_reader import BagReader
+from .bag_recovery import BagRecovery
+from .bag_typestore import default_message, ns_to_stamp, stamp_to_ns
+from .bag_writer import BagWriter
 
 if TYPE_CHECKING:
     from xyt_core.identification import IdentificationResult

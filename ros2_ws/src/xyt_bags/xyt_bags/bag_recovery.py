@@ -13,7 +13,7 @@ record:
 - a complete chunk whose CRC or inner records are wrong is skipped whole and
   scanning goes on after it (its record length still frames it);
 - metadata records are kept, so the recording metadata (``custom_data``) that
-  `xyt_bags.bag.BagWriter` writes at each flush survive a kill;
+  `xyt_bags.bag_writer.BagWriter` writes at each flush survive a kill;
 - scanning stops at the first record that is cut or not framed (a length past
   the end of the file); everything from there on is discarded and counted.
 

@@ -35,7 +35,9 @@ from rosbags.interfaces import (
     QosTime,
 )
 
-from .bag import INFINITE, BagTopic, UnknownMessageTypeError, normalize_msgtype
+from .bag_format import INFINITE, UnknownMessageTypeError
+from .bag_reader import BagTopic
+from .bag_typestore import normalize_msgtype
 
 __all__ = [
     "definition_from_class",

@@ -58,21 +58,19 @@ from rclpy.utilities import remove_ros_args
 from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.typesys.store import Typestore
 
-from .bag import (
+from .bag_dataset import METADATA_PREFIX
+from .bag_format import (
     SESSION_TOPICS,
     STORAGES,
     BagDecodeError,
     BagError,
-    BagWriter,
     UnknownMessageTypeError,
-    _types_from_definition,
-    normalize_msgtype,
     offered_qos,
-    session_typestore,
-    trim_cdr,
 )
-from .bag_dataset import METADATA_PREFIX
 from .bag_ros import definition_from_class, message_class, offered_qos_profiles
+from .bag_typestore import normalize_msgtype, session_typestore, trim_cdr
+from .bag_typestore import types_from_definition as _types_from_definition
+from .bag_writer import BagWriter
 
 __all__ = [
     "DEFAULT_TOPICS",

@@ -31,7 +31,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
-from .bag import BagError, BagReader
+from .bag_format import BagError
+from .bag_reader import BagReader
 from .bag_ros import message_class, playback_qos
 
 __all__ = ["CLOCK_TOPIC", "PlaybackReport", "SessionPlayer", "main"]

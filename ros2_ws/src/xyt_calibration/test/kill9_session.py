@@ -31,7 +31,7 @@ def kill9_session(
     """Run, kill and inspect one session (see the module docstring)."""
     import rclpy
     from rclpy.node import Node
-    from xyt_bags.bag import BagReader
+    from xyt_bags.bag_reader import BagReader
     from xyt_calibration.sim_graph import SimGraph
     from xyt_common.rclpy_fixes import SafeActionClient, Spinner
     from xyt_common.requests import send_goal

@@ -284,8 +284,8 @@ def test_self_calibration_session_bag_reidentifies_to_the_live_result(sim):
     it (same seed) gives the parameters of the live run."""
     if "self" not in sim.results:
         pytest.skip("needs the self-calibration of the test above")
-    from xyt_bags.bag import BagReader
     from xyt_bags.bag_dataset import reidentify_from_bag
+    from xyt_bags.bag_reader import BagReader
 
     live = sim.results["self"]
     bag = Path(live.message.rsplit("(session bag: ", 1)[1].rstrip(")"))
@@ -380,7 +380,7 @@ def test_classical_frames_are_pipelined_and_matched_by_stamp(sim):
     while the stages moved to or away from a pose was used."""
     if "classical" not in sim.results:
         pytest.skip("needs the scale and a classical calibration")
-    from xyt_bags.bag import BagReader
+    from xyt_bags.bag_reader import BagReader
 
     tips: list[Any] = []
     # reliable and deep (sim_stage publishes reliably at 50 Hz): a best-effort subscription

@@ -19,7 +19,8 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
-from xyt_bags.bag import BagReader, stamp_to_ns  # noqa: E402
+from xyt_bags.bag_reader import BagReader  # noqa: E402
+from xyt_bags.bag_typestore import stamp_to_ns  # noqa: E402
 from xyt_bags.record_session import SessionRecorder  # noqa: E402
 from xyt_bags.replay_session import SessionPlayer  # noqa: E402
 from xyt_interfaces.msg import Centroid  # noqa: E402

@@ -486,8 +486,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
 
 def offline_bag(args: argparse.Namespace) -> int:
     """--bag: re-identify from a recorded session, print the parameters (no ROS)."""
-    from xyt_bags.bag import BagError
     from xyt_bags.bag_dataset import reidentify_from_bag
+    from xyt_bags.bag_format import BagError
     from xyt_core.dataset import DatasetError
     from xyt_core.report import format_parameter
 
