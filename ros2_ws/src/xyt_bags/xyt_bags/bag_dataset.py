@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from xyt_common.calibration_msg import calibration_from_msg
+from xyt_common.calibration_msg import calibration_fields, calibration_from_msg
 from xyt_core.calibration_store import METHODS, Calibration
 from xyt_core.dataset import FORMAT_VERSION, UNITS, Dataset
 
@@ -382,28 +382,20 @@ def measurement_message(dataset: Dataset, i: int, typestore: Any = None) -> Any:
     )
 
 
-def calibration_message(cal: Calibration, typestore: Any = None, stamp_ns: int = 0) -> Any:
-    """A `calibration_store.Calibration` as an ``xyt_interfaces/msg/Calibration``."""
+def calibration_message(
+    cal: Calibration | None, typestore: Any = None, stamp_ns: int = 0, drift: Any = None
+) -> Any:
+    """A `calibration_store.Calibration` as an ``xyt_interfaces/msg/Calibration`` (rosbags
+    object): the fields of `xyt_common.calibration_msg.calibration_fields`, the one
+    conversion, so the extended model and the drift fields are kept; `drift`: the drift
+    model's current estimate (offset, covariance), or None."""
     return default_message(
         CALIBRATION_TYPE,
         typestore,
-        header=default_message("std_msgs/msg/Header", typestore, stamp=ns_to_stamp(stamp_ns)),
-        method=cal.method,
-        gamma=float(cal.gamma),
-        length=float(cal.length),
-        tau=float(cal.tau),
-        scale=float(cal.scale),
-        zeta=float(cal.zeta),
-        u0=float(cal.u0),
-        v0=float(cal.v0),
-        parameter_names=list(cal.parameter_names),
-        std_dev=np.asarray(cal.std_dev, dtype=np.float64),
-        covariance=np.asarray(cal.covariance, dtype=np.float64).reshape(-1),
-        residual_rms_m=float(cal.residual_rms_m),
-        residual_rms_px=float(cal.residual_rms_px),
-        measurement_count=int(cal.measurement_count),
-        identifiability=cal.identifiability,
-        dataset_path=cal.dataset_path,
+        header=default_message(
+            "std_msgs/msg/Header", typestore, stamp=ns_to_stamp(stamp_ns, typestore)
+        ),
+        **calibration_fields(cal, drift),
     )
 
 
@@ -416,8 +408,10 @@ def write_session_bag(
     start_ns: int = 1_700_000_000_000_000_000,
     period_s: float = 0.1,
     custom_data: Mapping[str, str] | None = None,
+    drift: Any = None,
 ) -> Path:
-    """A session bag holding a dataset's samples (and a calibration after them).
+    """A session bag holding a dataset's samples (and a calibration after them, with the
+    drift estimate `drift` if given: `calibration_message`).
 
     A sample's receive time is its stamp; without one (or out of order) it is
     `period_s` after the previous sample's (the first at `start_ns`).
@@ -445,6 +439,6 @@ def write_session_bag(
             writer.add_topic(CALIBRATION_TOPIC, CALIBRATION_TYPE)
             t = last + round(period_s * 1e9)
             writer.write(
-                CALIBRATION_TOPIC, calibration_message(calibration, writer.typestore, t), t
+                CALIBRATION_TOPIC, calibration_message(calibration, writer.typestore, t, drift), t
             )
     return path

@@ -200,7 +200,8 @@ def _field_zero(store: Typestore, desc: Any) -> Any:
 
 
 def default_message(msgtype: str, typestore: Typestore | None = None, **fields: Any) -> Any:
-    """A message of `msgtype` with every field at its zero value, overridden by `fields`."""
+    """A message of `msgtype` with every field at its zero value, overridden by `fields`
+    (a sequence of numbers for an array of numbers becomes the numpy array rosbags needs)."""
     store = typestore or session_typestore()
     name = normalize_msgtype(msgtype)
     if name not in store.fielddefs:
@@ -210,6 +211,9 @@ def default_message(msgtype: str, typestore: Typestore | None = None, **fields: 
     unknown = set(fields) - set(values)
     if unknown:
         raise TypeError(f"{name} has no field(s) {sorted(unknown)}; fields: {sorted(values)}")
+    for fname in fields:  # a list of numbers for an array of numbers: its numpy form
+        if isinstance(values[fname], np.ndarray):
+            fields[fname] = np.asarray(fields[fname], dtype=values[fname].dtype)
     values.update(fields)
     return store.types[name](**values)
 

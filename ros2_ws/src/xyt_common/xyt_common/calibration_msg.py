@@ -1,11 +1,13 @@
 """Calibration record <-> xyt_interfaces/Calibration message: the one conversion.
 
-`calibration_from_msg` reads attributes only, so it takes an rclpy message and
-a message decoded from a bag by rosbags alike, and it needs no ROS to import;
-`calibration_to_msg` imports the message class when called. The extended model rides in
-the appended model_version / term_* fields (older clients ignore them); a record read back
-from a message is the plain calibration (the full section, with its covariance and model
-selection, is in the calibration YAML).
+`calibration_fields` gives every field of the message as plain values, so an rclpy
+message (`calibration_to_msg`, which imports the message class when called) and a bag's
+rosbags message are filled by the same code; `calibration_from_msg` reads attributes
+only, so it takes an rclpy message and a message decoded from a bag alike. The module
+needs no ROS to import. The extended model rides in the appended model_version / term_*
+fields (older clients ignore them); a record read back from a message is the plain
+calibration (the full section, with its covariance and model selection, is in the
+calibration YAML).
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from typing import Any
 from xyt_core.calibration_store import METHODS, Calibration
 
 _VALUES = ("gamma", "length", "tau", "scale", "zeta", "u0", "v0")
+#: the message's METHOD_NONE (a record without parameters)
+METHOD_NONE = "none"
 
 
 class CalibrationMessageError(ValueError):
@@ -28,42 +32,57 @@ def _iso(stamp_ns: int) -> str:
     return datetime.fromtimestamp(stamp_ns / 1e9, UTC).isoformat(timespec="microseconds")
 
 
-def calibration_to_msg(cal: Calibration | None, stamp: Any = None, drift: Any = None) -> Any:
-    """The xyt_interfaces/Calibration message of a calibration record (SI as stored).
+def calibration_fields(cal: Calibration | None, drift: Any = None) -> dict[str, Any]:
+    """Every field of the xyt_interfaces/Calibration message of `cal` but the header (SI as
+    stored), as plain Python values: the one conversion, for an rclpy message
+    (`calibration_to_msg`) and a bag's rosbags message (``xyt_bags.bag_dataset``) alike.
 
-    drift: the drift model's current estimate (offset (4,), covariance (4, 4)), or None;
-    the message's drift fields hold it with the number of re-anchors of the model."""
+    None: method ``none`` and every value NaN. drift: the drift model's current estimate
+    (offset (4,), covariance (4, 4)), or None; the drift fields hold it with the number of
+    re-anchors of the model. The extended model rides in model_version / term_* (see
+    `extended_terms`)."""
+    if cal is None:
+        return {
+            "method": METHOD_NONE,
+            **{name: math.nan for name in _VALUES},
+            "residual_rms_m": math.nan,
+            "residual_rms_px": math.nan,
+        }
+    fields: dict[str, Any] = {
+        "method": cal.method,
+        **{name: float(value) for name, value in cal.parameters.items()},
+        "parameter_names": list(cal.parameter_names),
+        "std_dev": [float(v) for v in cal.std_dev],
+        "covariance": [float(v) for row in cal.covariance for v in row],
+        "residual_rms_m": float(cal.residual_rms_m),
+        "residual_rms_px": float(cal.residual_rms_px),
+        "measurement_count": int(cal.measurement_count),
+        "identifiability": cal.identifiability,
+        "dataset_path": cal.dataset_path,
+    }
+    if cal.drift_model:
+        from xyt_core.drift import DRIFT_COMPONENTS
+
+        fields["drift_components"] = list(DRIFT_COMPONENTS)
+        fields["drift_observations"] = len(cal.drift_model.get("observations") or [])
+        if drift is not None:
+            fields["drift_offset"] = [float(v) for v in drift[0]]
+            fields["drift_covariance"] = [float(v) for row in drift[1] for v in row]
+    version, names, values, sigmas = extended_terms(cal)
+    fields.update(model_version=version, term_names=names, term_values=values, term_std_dev=sigmas)
+    return fields
+
+
+def calibration_to_msg(cal: Calibration | None, stamp: Any = None, drift: Any = None) -> Any:
+    """The xyt_interfaces/Calibration message (rclpy) of a calibration record
+    (`calibration_fields`), stamped `stamp` if given."""
     from xyt_interfaces.msg import Calibration as CalibrationMsg
 
     msg = CalibrationMsg()
     if stamp is not None:
         msg.header.stamp = stamp
-    if cal is None:
-        msg.method = CalibrationMsg.METHOD_NONE
-        for name in _VALUES:
-            setattr(msg, name, math.nan)
-        msg.residual_rms_m = msg.residual_rms_px = math.nan
-        return msg
-    msg.method = cal.method
-    for name, value in cal.parameters.items():
-        setattr(msg, name, float(value))
-    msg.parameter_names = list(cal.parameter_names)
-    msg.std_dev = [float(v) for v in cal.std_dev]
-    msg.covariance = [float(v) for row in cal.covariance for v in row]
-    msg.residual_rms_m = float(cal.residual_rms_m)
-    msg.residual_rms_px = float(cal.residual_rms_px)
-    msg.measurement_count = int(cal.measurement_count)
-    msg.identifiability = cal.identifiability
-    msg.dataset_path = cal.dataset_path
-    if cal.drift_model:
-        from xyt_core.drift import DRIFT_COMPONENTS
-
-        msg.drift_components = list(DRIFT_COMPONENTS)
-        msg.drift_observations = len(cal.drift_model.get("observations") or [])
-        if drift is not None:
-            msg.drift_offset = [float(v) for v in drift[0]]
-            msg.drift_covariance = [float(v) for row in drift[1] for v in row]
-    _extended_to_msg(cal, msg)
+    for name, value in calibration_fields(cal, drift).items():
+        setattr(msg, name, value)
     return msg
 
 
@@ -89,12 +108,6 @@ def extended_terms(cal: Calibration) -> tuple[str, list[str], list[float], list[
         values.append(float(value))
         sigmas.append(float(std[name]))
     return model.version, names, values, sigmas
-
-
-def _extended_to_msg(cal: Calibration, msg: Any) -> None:
-    version, names, values, sigmas = extended_terms(cal)
-    msg.model_version = version
-    msg.term_names, msg.term_values, msg.term_std_dev = names, values, sigmas
 
 
 def calibration_from_msg(
