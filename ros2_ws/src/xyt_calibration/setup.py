@@ -26,7 +26,8 @@ setup(
     entry_points={
         "console_scripts": [
             "calibration_node = xyt_calibration.calibration_node:main",
-            "self_calib = xyt_calibration.self_calib:main",
+            "calibrate = xyt_calibration.self_calib:main",
+            "self_calib = xyt_calibration.self_calib:main",  # calibrate's former name: an alias
             "identify = xyt_calibration.identify_cli:main",
             "demo = xyt_calibration.demo:main",
         ],

@@ -1,7 +1,13 @@
-"""``identify``: identify calibration parameters from a dataset CSV, without ROS.
+"""``calibrate identify`` (also ``identify``): offline identification, without ROS.
 
     identify --method self|classical --dataset FILE [--scale M_PER_PX] [--seed N]
              [--cost polished|paper] [--error-model plain|extended] [--json]
+    identify --bag BAG [--method self|classical] [--seed N] [...]
+
+The one command-line home of offline identification: from a dataset CSV, or from a
+session bag (``--bag``: the recorded measurements, `xyt_bags.bag_dataset.reidentify_from_bag`;
+the method, seed and λ default to the recorded ones, so the same seed reproduces the
+live result).
 
 Prints a table for people (µm, degrees, ± one standard deviation, identifiability
 verdict) or, with --json, one JSON object in SI units (see
@@ -15,7 +21,7 @@ error model is selected on the same measurements as the calibration node does
 (``extended_model.select_for_classical``): the table lists each candidate term, kept or
 dropped and why; the JSON carries it as ``extended_model`` (or ``extended_model_note``
 when none could be identified). Errors: one line on stderr of at most 200 characters,
-exit 2.
+exit 2. Only ``--bag`` imports ``xyt_bags`` (rosbags): a CSV needs nothing but xyt_core.
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ import argparse
 import json
 import math
 import sys
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from xyt_core.dataset import DatasetError, read_dataset, rows_for_method
 from xyt_core.errors import bounded
@@ -48,12 +54,27 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(message)
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description="Identify XYTheta calibration parameters from a dataset.")
-    p.add_argument("--method", required=True, choices=("self", "classical"))
-    p.add_argument("--dataset", required=True, metavar="FILE", help="dataset CSV")
-    p.add_argument("--scale", type=float, metavar="M_PER_PX", help="lambda [m/px]")
-    p.add_argument("--seed", type=int, default=0, help="differential evolution seed (default 0)")
+def _parser(prog: str = PROG) -> argparse.ArgumentParser:
+    p = _Parser(
+        prog=prog,
+        description="Identify XYTheta calibration parameters offline from a dataset CSV or a "
+        "session bag.",
+    )
+    p.add_argument(
+        "--method", choices=("self", "classical"),
+        help="required with --dataset; --bag: default the recorded calibration's method",
+    )  # fmt: skip
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--dataset", metavar="FILE", help="dataset CSV")
+    source.add_argument("--bag", metavar="BAG", help="session bag (folder, .mcap or .db3)")
+    p.add_argument(
+        "--scale", type=float, metavar="M_PER_PX",
+        help="lambda [m/px] (default: the dataset's; --bag: the recorded one)",
+    )  # fmt: skip
+    p.add_argument(
+        "--seed", type=int, default=None,
+        help="differential evolution seed (default 0; --bag: the recorded one)",
+    )  # fmt: skip
     p.add_argument("--cost", choices=("polished", "paper"), default="polished")
     p.add_argument(
         "--error-model", choices=("plain", "extended"), default="plain",
@@ -142,32 +163,72 @@ def _extended_table(model: ExtendedModel | None, note: str) -> str:
     return "\n".join(rows)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``identify``; returns the exit status (0 ok, 2 error)."""
+def _from_dataset(args: argparse.Namespace, notes: list[str]) -> tuple[Any, Any, float | None]:
+    """(identification, rows identified, λ) of --dataset."""
+    if args.method is None:
+        raise _UsageError("--dataset needs --method self|classical")
+    data = read_dataset(args.dataset)
+    data, more = rows_for_method(data, args.method)
+    notes += more
+    scale = args.scale if args.scale is not None else data.scale_m_per_px
+    seed = 0 if args.seed is None else args.seed
+    if args.method == "self":
+        x, y, how = servoed_joints(data.x, data.y, data.u, data.v, data.metadata)
+        if not how.startswith("none"):
+            notes.append(how)
+        return identify_self_calibration(x, y, data.theta, seed=seed, cost=args.cost), data, scale
+    if scale is None:
+        raise DatasetError(
+            f"{args.dataset}: no scale_m_per_px in the dataset; give --scale M_PER_PX"
+        )
+    result = identify_classical(
+        data.x, data.y, data.theta, data.u, data.v, scale, seed=seed, cost=args.cost
+    )
+    return result, data, scale
+
+
+def _from_bag(args: argparse.Namespace, notes: list[str]) -> tuple[Any, Any, float | None]:
+    """(identification, rows identified, λ) of --bag: the session's measurements of the
+    method, with the recorded method, seed and λ unless given."""
+    from xyt_bags.bag_dataset import read_session, reidentify_from_bag
+    from xyt_bags.bag_format import BagError
+
     try:
-        args = _parser().parse_args(argv)
-        if args.error_model == "extended" and args.method != "classical":
+        session = read_session(args.bag)
+        if session.recovery is not None:  # a killed session's bag, read up to its damage
+            notes.append(f"recovered bag: {bounded(session.recovery.summary(), 120)}")
+        result = reidentify_from_bag(
+            args.bag, args.seed, method=args.method, scale=args.scale, session=session,
+            cost=args.cost,
+        )  # fmt: skip
+        data, _ = rows_for_method(session.dataset, result.method)  # the rows it identified
+    except BagError as exc:
+        raise DatasetError(str(exc)) from exc
+    scale = float(result.camera.scale) if result.camera is not None else args.scale
+    return result, data, scale if scale is not None else session.dataset.scale_m_per_px
+
+
+def main(argv: list[str] | None = None, prog: str = PROG) -> int:
+    """Entry point of ``identify`` (``calibrate identify``: `prog`); returns the exit status
+    (0 ok, 2 error)."""
+    notes: list[str] = []
+    try:
+        args = _parser(prog).parse_args(argv)
+        if args.error_model == "extended" and args.method == "self":
             raise _UsageError(
                 "--error-model extended needs --method classical (the self model's one "
                 "image point cannot identify the extended terms)"
             )
         if args.scale is not None and not (math.isfinite(args.scale) and args.scale > 0):
             raise DatasetError(f"--scale must be finite and > 0 m/px, got {args.scale}")
-        data = read_dataset(args.dataset)
-        data, notes = rows_for_method(data, args.method)
-        scale = args.scale if args.scale is not None else data.scale_m_per_px
-        if args.method == "self":
-            x, y, how = servoed_joints(data.x, data.y, data.u, data.v, data.metadata)
-            if not how.startswith("none"):
-                notes.append(how)
-            result = identify_self_calibration(x, y, data.theta, seed=args.seed, cost=args.cost)
+        if args.bag is not None:
+            result, data, scale = _from_bag(args, notes)
         else:
-            if scale is None:
-                raise DatasetError(
-                    f"{args.dataset}: no scale_m_per_px in the dataset; give --scale M_PER_PX"
-                )
-            result = identify_classical(
-                data.x, data.y, data.theta, data.u, data.v, scale, seed=args.seed, cost=args.cost
+            result, data, scale = _from_dataset(args, notes)
+        if args.error_model == "extended" and result.method != "classical":
+            raise _UsageError(
+                "--error-model extended needs a classical identification (the bag's is "
+                f"{result.method!r}: give --method classical)"
             )
         extended: tuple[ExtendedModel | None, str] | None = None
         if args.error_model == "extended":
@@ -175,21 +236,22 @@ def main(argv: list[str] | None = None) -> int:
                 data.x, data.y, data.theta, data.u, data.v, scale, result.values
             )
     except _UsageError as exc:
-        print(f"{PROG}: error: {exc} (see {PROG} --help)", file=sys.stderr)
+        print(f"{prog}: error: {exc} (see {prog} --help)", file=sys.stderr)
         return 2
     except (OSError, ValueError) as exc:
-        print(f"{PROG}: error: {bounded(exc)}", file=sys.stderr)
+        print(f"{prog}: error: {bounded(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
     except SystemExit as exc:  # --help
         return exc.code if isinstance(exc.code, int) else 0
     for note in notes:
-        print(f"{PROG}: note: {note}", file=sys.stderr)
+        print(f"{prog}: note: {note}", file=sys.stderr)
+    source = args.bag if args.bag is not None else args.dataset
     if args.json:
         out = result.to_dict()
-        out["dataset"] = str(args.dataset)
+        out["bag" if args.bag is not None else "dataset"] = str(source)
         if extended is not None:
             model, note = extended
             out["extended_model" if model is not None else "extended_model_note"] = (
@@ -197,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         print(json.dumps(out, allow_nan=False))
     else:
-        print(_table(result, str(args.dataset), scale))
+        print(_table(result, str(source), scale))
         if extended is not None:
             print(_extended_table(*extended))
     return 0

@@ -1,15 +1,21 @@
-"""self_calib: the user's command; sends the calibration node's actions and shows progress.
+"""calibrate (alias self_calib): the user's command; sends the calibration node's actions
+and shows progress.
 
-    self_calib [self] [--poses N] [--step-deg D] ...   SelfCalibrate (the default)
-    self_calib self --design optimal --target-sigma length=20e-9   designed poses (issue 13)
-    self_calib scale [--width UM] [--height UM]        CalibrateScale (eq. 7)
-    self_calib classical [--measurements N]            ClassicalCalibrate
-    self_calib self|classical ... --resume DATASET     resume an interrupted run from its dataset
-    self_calib validate [--model self|classical]       Validate (ISO 9283)
-    self_calib move robot|image A B [--theta DEG]      MoveToolTip
-    self_calib reanchor [--poses N] [--no-apply]       Reanchor: re-estimate the drift (seconds)
-    self_calib --bag PATH [--method M] [--seed S]      offline re-identification of a session bag
-    self_calib export-urdf [--calibration FILE] [-o FILE]   URDF of a calibration (no ROS)
+    calibrate [self] [--poses N] [--step-deg D] ...   SelfCalibrate (the default)
+    calibrate self --design optimal --target-sigma length=20e-9   poses of an optimal design
+    calibrate scale [--width UM] [--height UM]        CalibrateScale (eq. 7)
+    calibrate classical [--measurements N]            ClassicalCalibrate
+    calibrate self|classical ... --resume DATASET     resume an interrupted run from its dataset
+    calibrate validate [--model self|classical]       Validate (ISO 9283)
+    calibrate move robot|image A B [--theta DEG]      MoveToolTip
+    calibrate reanchor [--poses N] [--no-apply]       Reanchor: re-estimate the drift (seconds)
+    calibrate identify --dataset FILE|--bag BAG ...   offline identification (no ROS):
+                                                      `identify_cli`, also ``identify``
+    calibrate export-urdf [--calibration FILE] [-o FILE]   URDF of a calibration (no ROS)
+
+``self_calib`` is the command's former name and stays an alias of it (the same entry
+point; messages then name it so); ``self_calib --bag PATH [--method M] [--seed S]``, its
+former spelling of offline re-identification, is ``calibrate identify --bag PATH``.
 
 Prints a progress bar, then the identified parameters (µm, degrees, ± standard
 deviation) and where the report is. Ctrl-C cancels the running goal cleanly (the
@@ -30,7 +36,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-SUBCOMMANDS = ("self", "scale", "classical", "validate", "move", "reanchor", "export-urdf")
+#: the command's name; ALIASES: the names that run it too
+PROG = "calibrate"
+ALIASES = ("self_calib",)
+SUBCOMMANDS = (
+    "self", "scale", "classical", "validate", "move", "reanchor", "identify", "export-urdf",
+)  # fmt: skip
 ACTIONS = {
     "scale": ("CalibrateScale", "calibrate_scale"),
     "self": ("SelfCalibrate", "self_calibrate"),
@@ -364,10 +375,10 @@ def _design_arguments(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
-def parser() -> argparse.ArgumentParser:
+def parser(prog: str = PROG) -> argparse.ArgumentParser:
     """The command line (the subcommand defaults to `self`)."""
     top = argparse.ArgumentParser(
-        prog="self_calib",
+        prog=prog,
         description="Calibrate the XYTheta micropositioner through a running calibration_node "
         "(or, with --sim, on the simulated graph it starts itself). Subcommands: "
         + ", ".join(SUBCOMMANDS)
@@ -393,9 +404,6 @@ def parser() -> argparse.ArgumentParser:
         "--budget-seed", type=int, default=0, metavar="N",
         help="--sim: which bench of the budget's make (seed of its error shapes; 0)",
     )  # fmt: skip
-    top.add_argument("--bag", type=Path, help="re-identify offline from a session bag (no ROS)")
-    top.add_argument("--method", choices=("self", "classical"), help="--bag: method")
-    top.add_argument("--seed", type=int, default=None, help="--bag: DE seed (default: recorded)")
     sub = top.add_subparsers(dest="command")
 
     s = sub.add_parser("self", parents=[common], help="self-calibration (II-B)")
@@ -451,6 +459,13 @@ def parser() -> argparse.ArgumentParser:
         "--no-apply", action="store_true", help="only measure: do not update the drift model"
     )
 
+    sub.add_parser(
+        "identify",
+        add_help=False,
+        help="offline identification from a dataset CSV or a session bag, no ROS graph "
+        f"needed ({prog} identify --help)",
+    )
+
     from xyt_core.calibration_store import DEFAULT_DIRECTORY
 
     e = sub.add_parser(
@@ -473,37 +488,29 @@ def parser() -> argparse.ArgumentParser:
     return top
 
 
-def parse(argv: list[str]) -> argparse.Namespace:
-    """Parse, inserting the default subcommand `self` when none is given."""
-    p = parser()
+def parse(argv: list[str], prog: str = PROG) -> argparse.Namespace:
+    """Parse, inserting the default subcommand `self` when none is given.
+
+    ``identify`` (and the former ``--bag`` spelling without a subcommand) is not parsed
+    here: its arguments are `identify_cli`'s, in ``identify_args``.
+    """
     rest = list(argv)
-    if "--bag" in rest or any(a.startswith("--bag=") for a in rest):
-        return p.parse_args(rest)
-    if not any(a in SUBCOMMANDS for a in rest) and not ({"-h", "--help"} & set(rest)):
+    first = next((a for a in rest if a in SUBCOMMANDS), None)
+    bag = any(a == "--bag" or a.startswith("--bag=") for a in rest)  # (--method self: no command)
+    if first == "identify" or bag:
+        if "identify" in rest:
+            rest.remove("identify")
+        return argparse.Namespace(command="identify", identify_args=rest)
+    p = parser(prog)
+    if first is None and not ({"-h", "--help"} & set(rest)):
         rest = ["self", *rest]
     return p.parse_args(rest)
 
 
-def offline_bag(args: argparse.Namespace) -> int:
-    """--bag: re-identify from a recorded session, print the parameters (no ROS)."""
-    from xyt_bags.bag_dataset import reidentify_from_bag
-    from xyt_bags.bag_format import BagError
-    from xyt_core.dataset import DatasetError
-    from xyt_core.report import format_parameter
-
-    try:
-        result = reidentify_from_bag(args.bag, args.seed, method=args.method)
-    except (BagError, DatasetError, ValueError, OSError) as exc:
-        print(f"self_calib: {exc}", file=sys.stderr)
-        return EXIT_FAILED
-    print(f"{result.method} calibration re-identified from {args.bag} (seed {result.seed}):")
-    for name, value, sigma in zip(result.names, result.values, result.std_dev, strict=True):
-        print("  " + format_parameter(name, float(value), float(sigma)))
-    print(
-        f"  residual RMS {result.residual_rms_m * 1e6:.3f} µm, {result.n_measurements} "
-        f"measurements, identifiability: {result.identifiability}"
-    )
-    return EXIT_OK
+def program_name(argv0: str) -> str:
+    """The name the command was run by: `PROG`, or one of its `ALIASES`."""
+    name = Path(argv0).name
+    return name if name in ALIASES else PROG
 
 
 def export_urdf(args: argparse.Namespace) -> int:
@@ -537,7 +544,7 @@ def export_urdf(args: argparse.Namespace) -> int:
         else:
             sys.stdout.write(result.xml)
     except (CalibrationFileError, ValueError, OSError) as exc:
-        print(f"self_calib export-urdf: {exc}", file=sys.stderr)
+        print(f"{PROG} export-urdf: {exc}", file=sys.stderr)
         return EXIT_FAILED
     for note in result.notes:
         print(f"note: {note}", file=sys.stderr)
@@ -587,22 +594,25 @@ def _partial(kind: str, result: Any) -> None:
     if getattr(result, "dataset_path", ""):
         print(f"Dataset (partial): {result.dataset_path}")
         if kind in ("self", "classical"):
-            print(f"  resume it: self_calib {kind} <same options> --resume {result.dataset_path}")
+            print(f"  resume it: {PROG} {kind} <same options> --resume {result.dataset_path}")
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of `ros2 run xyt_calibration self_calib`."""
+    """Entry point of `ros2 run xyt_calibration calibrate` (and of its alias ``self_calib``)."""
     raw = list(sys.argv if argv is None else argv)
     plain = raw
     if "--ros-args" in raw:  # only then is rclpy needed to parse (--help, export-urdf need no ROS)
         from rclpy.utilities import remove_ros_args
 
         plain = remove_ros_args(raw)
-    args = parse(plain[1:])
+    prog = program_name(plain[0]) if plain else PROG
+    args = parse(plain[1:], prog)
+    if args.command == "identify":
+        from xyt_calibration import identify_cli
+
+        return identify_cli.main(args.identify_args, prog=f"{prog} identify")
     if args.command == "export-urdf":
         return export_urdf(args)
-    if args.bag is not None:
-        return offline_bag(args)
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
@@ -637,7 +647,7 @@ def main(argv: list[str] | None = None) -> int:
                 graph.start()
                 graph.wait_ready(timeout=90.0)
             except GraphError as exc:
-                print(f"self_calib: {exc}", file=sys.stderr)
+                print(f"{prog}: {exc}", file=sys.stderr)
                 return EXIT_FAILED
         from rclpy.node import Node
         from xyt_common.rclpy_fixes import Spinner
@@ -648,7 +658,7 @@ def main(argv: list[str] | None = None) -> int:
         goal = build_goal(client, args)
         return run_goal(client, args.command, goal, args.timeout)
     except GoalFailed as exc:
-        print(f"self_calib: {exc}", file=sys.stderr)
+        print(f"{prog}: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:
         return EXIT_CANCELLED
