@@ -1,4 +1,5 @@
-"""calibration_node's actions, as a mixin of the node: thin adapters over the sessions.
+"""calibration_node's actions: thin adapters over the sessions, around the node's
+`calibration_context.CalibrationContext`.
 
 Each action callback turns its goal into a request of `xyt_core.session_runs`, the
 session's progress events into feedback and its outcome (or the partial result of
@@ -15,6 +16,8 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from xyt_common.guard import guard_cancel, guard_execute, guard_goal
+from xyt_common.rclpy_fixes import SafeActionServer
 from xyt_core.drift import DRIFT_COMPONENTS, DriftObservation
 from xyt_core.errors import MESSAGE_LIMIT, bounded
 from xyt_core.kinematics import UnreachableError, image_to_robot
@@ -52,7 +55,9 @@ from xyt_interfaces.action import (
 )
 from xyt_interfaces.msg import Iso9283Point
 
+from xyt_calibration.calibration_context import CalibrationContext
 from xyt_calibration.calibration_io import RosRig
+from xyt_calibration.calibration_outputs import NS
 from xyt_calibration.calibration_services import fill_covariances, repeatability, tool_tip_joints
 from xyt_calibration.dataset_identify import IdentifyRequest, identify_dataset
 
@@ -67,16 +72,43 @@ _KEPT_FIELD = {
 
 
 class CalibrationActions:
-    """The actions; the node provides state, roots, outputs, driver, inputs, runner, side, p."""
+    """calibration_node's actions around its `CalibrationContext` (`serve` creates them)."""
 
-    state: Any
-    roots: Any
-    outputs: Any
-    driver: Any
-    inputs: Any
-    runner: Any
-    side: Any
-    p: dict[str, Any]
+    def __init__(self, ctx: CalibrationContext) -> None:
+        self.ctx = ctx
+        self._last_drift_check: float | None = None  # [s, node clock] see drift_check
+
+    def serve(self) -> None:
+        """The action servers, under ``/xyt_calibration``."""
+        node, group = self.ctx.node, self.ctx.group
+        for action_type, name, execute in (
+            (CalibrateScale, "calibrate_scale", self._execute_scale),
+            (SelfCalibrate, "self_calibrate", self._execute_self),
+            (ClassicalCalibrate, "classical_calibrate", self._execute_classical),
+            (Validate, "validate", self._execute_validate),
+            (MoveToolTip, "move_tool_tip", self._execute_move_tool_tip),
+            (Reanchor, "reanchor", self._execute_reanchor),
+        ):
+            SafeActionServer(
+                node,
+                action_type,
+                f"{NS}/{name}",
+                guard_execute(node, name, self._guarded(action_type, execute), action_type.Result),
+                goal_callback=guard_goal(node, name),
+                cancel_callback=guard_cancel(node, name),
+                callback_group=group,
+            )
+        SafeActionServer(
+            node,
+            IdentifyDataset,
+            f"{NS}/identify_dataset",
+            guard_execute(
+                node, "identify_dataset", self._execute_identify_dataset, IdentifyDataset.Result
+            ),
+            goal_callback=guard_goal(node, "identify_dataset"),
+            cancel_callback=guard_cancel(node, "identify_dataset"),
+            callback_group=group,
+        )
 
     # -- goal plumbing -----------------------------------------------------------------------
 
@@ -87,7 +119,7 @@ class CalibrationActions:
         def run(goal_handle: Any) -> Any:
             result = action_type.Result()
             try:
-                with self.state.running(label):
+                with self.ctx.state.running(label):
                     bag = self._start_recording(label, goal_handle.request)
                     try:
                         return self._outcome(label, goal_handle, result, execute, bag)
@@ -107,31 +139,31 @@ class CalibrationActions:
         except Refused as exc:
             return self._end(goal_handle, result, "abort", f"refused: {exc}")
         except Cancelled as exc:
-            self.driver.stop_stages()
+            self.ctx.driver.stop_stages()
             return self._end(goal_handle, result, "cancel", str(exc))
         except ProcedureError as exc:
-            self.driver.stop_stages()
+            self.ctx.driver.stop_stages()
             return self._end(goal_handle, result, "abort", str(exc))
         except Exception as exc:  # noqa: BLE001 - a goal must end, with the reason
-            self.get_logger().error(f"{label} failed: {exc!r}")
-            self.driver.stop_stages()
+            self.ctx.log().error(f"{label} failed: {exc!r}")
+            self.ctx.driver.stop_stages()
             return self._end(goal_handle, result, "abort", f"internal error: {exc!r}")
 
     def _start_recording(self, label: str, goal: Any) -> Any:
         """A rosbag2 bag of the session's topics beside the dataset (record_sessions)."""
-        if not self.p["record_sessions"] or label == "MoveToolTip":
+        if not self.ctx.p["record_sessions"] or label == "MoveToolTip":
             return None
         from xyt_bags.record_session import SessionRecorder
 
-        path = self.roots.roots["sessions"] / f"{utc_slug()}-{label.lower()}-bag"
+        path = self.ctx.roots.roots["sessions"] / f"{utc_slug()}-{label.lower()}-bag"
         try:
-            recorder = SessionRecorder(self.side.node, path, images=self.p["record_images"])
+            recorder = SessionRecorder(self.ctx.side.node, path, images=self.ctx.p["record_images"])
             recorder.set_metadata("sequence", label)
             if hasattr(goal, "seed"):
                 recorder.set_metadata("seed", int(goal.seed))
             return recorder.start()
         except Exception as exc:  # noqa: BLE001 - a sequence runs without its bag, and says so
-            self.get_logger().error(f"session recording to {path} could not start: {exc}")
+            self.ctx.log().error(f"session recording to {path} could not start: {exc}")
             return None
 
     def _stop_recording(self, recorder: Any, result: Any) -> None:
@@ -141,15 +173,15 @@ class CalibrationActions:
         try:
             report = recorder.stop(quiet=0.0 if refused else 0.05)
         except Exception as exc:  # noqa: BLE001 - the dataset CSV still holds every sample
-            self.get_logger().error(f"session recording failed: {exc}")
+            self.ctx.log().error(f"session recording failed: {exc}")
             return
         if refused:
             import shutil
 
             shutil.rmtree(report.path, ignore_errors=True)
-            self.get_logger().info(f"session bag of a refused goal discarded: {report.path}")
+            self.ctx.log().info(f"session bag of a refused goal discarded: {report.path}")
             return
-        self.get_logger().info(report.summary())
+        self.ctx.log().info(report.summary())
         if hasattr(result, "message"):
             result.message = f"{result.message} (session bag: {report.path})".lstrip()
 
@@ -158,10 +190,10 @@ class CalibrationActions:
         result.message = message
         # (rclpy refuses one call site logging at two severities: two calls.)
         if how == "cancel":
-            self.get_logger().info(f"goal cancelled: {message}")
+            self.ctx.log().info(f"goal cancelled: {message}")
             goal_handle.canceled()
         else:
-            self.get_logger().warning(f"goal aborted: {message}")
+            self.ctx.log().warning(f"goal aborted: {message}")
             goal_handle.abort()
         return result
 
@@ -176,18 +208,18 @@ class CalibrationActions:
         progress: Callable[[ProgressEvent], None],
     ) -> Any:
         """`procedure(request)` on a new session; a failure's partial result goes in `result`."""
-        rig = RosRig(self, self.driver, self.inputs, self.p, goal_handle)
+        rig = RosRig(self.ctx.node, self.ctx.driver, self.ctx.inputs, self.ctx.p, goal_handle)
         session = CalibrationSession(
             sequence,
             rig,
-            self.state,
-            self.runner,
-            sessions_dir=self.roots.roots["sessions"],
-            reports_dir=self.roots.roots["reports"],
-            settings=SessionSettings.from_parameters(self.p),
-            limits=self.driver.limits,
+            self.ctx.state,
+            self.ctx.runner,
+            sessions_dir=self.ctx.roots.roots["sessions"],
+            reports_dir=self.ctx.roots.roots["reports"],
+            settings=SessionSettings.from_parameters(self.ctx.p),
+            limits=self.ctx.driver.limits,
             recording=bag,
-            events=self.outputs,
+            events=self.ctx.outputs,
             progress=progress,
         )
         try:
@@ -202,7 +234,7 @@ class CalibrationActions:
         finally:
             if rig.moves:
                 mode = "pipelined" if rig.pipeline else "sequential"
-                self.get_logger().info(
+                self.ctx.log().info(
                     f"{sequence}: {rig.moves} moves, {rig.frames_used} frames, "
                     f"{rig.bench_span_s():.2f} bench s ({mode}); {rig.latency.text()}"
                 )
@@ -282,12 +314,12 @@ class CalibrationActions:
         if not requested:
             return None
         try:
-            return read_resume_dataset(self.roots, requested)
+            return read_resume_dataset(self.ctx.roots, requested)
         except ResumeError as exc:
             raise Refused(f"cannot resume: {exc}") from exc
 
     def _calibrated(self, goal_handle: Any, result: Any, out: Any) -> Any:
-        result.calibration = self.outputs.calibration_msg(out.calibration)
+        result.calibration = self.ctx.outputs.calibration_msg(out.calibration)
         result.dataset_path, result.report_path = out.dataset_path, out.report_path
         result.message = out.message
         goal_handle.succeed()
@@ -311,7 +343,7 @@ class CalibrationActions:
         result.ap_max_m, result.rp_max_m = summary.ap_max_m, summary.rp_max_m
         result.centroid_sigma_px = float(summary.centroid_sigma_px)
         if out.drift is not None:  # settings.validation_drift: one more drift observation
-            self.outputs.publish_drift(out.drift)
+            self.ctx.outputs.publish_drift(out.drift)
         result.dataset_path, result.report_path = out.dataset_path, out.report_path
         result.message = out.message
         goal_handle.succeed()
@@ -348,9 +380,9 @@ class CalibrationActions:
         result.covariance = [float(v) for row in r.covariance for v in row]
         result.poses, result.bench_s = r.n_poses, out.bench_s
         result.residual_rms_px = r.residual_rms_px
-        result.calibration = self.outputs.calibration_msg(self.state.snapshot()[0])
+        result.calibration = self.ctx.outputs.calibration_msg(self.ctx.state.snapshot()[0])
         result.dataset_path, result.message = out.dataset_path, out.message
-        self.outputs.publish_drift(
+        self.ctx.outputs.publish_drift(
             DriftObservation(out.t_s, tuple(float(v) for v in r.offset),
                              tuple(tuple(float(v) for v in row) for row in r.covariance),
                              out.temperature_k, source),
@@ -358,37 +390,37 @@ class CalibrationActions:
         )  # fmt: skip
         return out
 
-    def _drift_check(self) -> None:
+    def drift_check(self) -> None:
         """Timer: a re-anchor (apply) drift_check_period s after the last one ended, while no
         sequence runs."""
-        period = float(self.p["drift_check_period"])
-        now = self.get_clock().now().nanoseconds * 1e-9
-        cal, _ = self.state.snapshot()
+        period = float(self.ctx.p["drift_check_period"])
+        now = self.ctx.now_s()
+        cal, _ = self.ctx.state.snapshot()
         if period <= 0 or cal is None or not (cal.has_kinematics and cal.has_image):
             return
-        last = getattr(self, "_last_drift_check", None)
+        last = self._last_drift_check
         if last is None or now < last:
             self._last_drift_check = now  # the period counts from when the check is on
             return
-        if now - last < period or self.state.busy is not None:
+        if now - last < period or self.ctx.state.busy is not None:
             return
         self._last_drift_check = now
         result = Reanchor.Result()
         try:
-            with self.state.running("drift check"):
+            with self.ctx.state.running("drift check"):
                 self._reanchored(
                     None, result, None, ReanchorRequest(apply=True), lambda _e: None, "check"
                 )
-            self.get_logger().info(f"drift check: {result.message}")
+            self.ctx.log().info(f"drift check: {result.message}")
         except Refused as exc:  # a sequence started meanwhile, or no calibration to check
-            self.get_logger().info(f"drift check skipped: {exc}")
+            self.ctx.log().info(f"drift check skipped: {exc}")
         except Exception as exc:  # noqa: BLE001 - a failed check is logged, the node goes on
-            self.driver.stop_stages()
-            self.get_logger().warning(f"drift check failed: {bounded(str(exc), MESSAGE_LIMIT)}")
+            self.ctx.driver.stop_stages()
+            self.ctx.log().warning(f"drift check failed: {bounded(str(exc), MESSAGE_LIMIT)}")
         finally:
             # the period is the idle time between checks: a period shorter than a check
             # would otherwise run them back to back and refuse every sequence's goal
-            self._last_drift_check = self.get_clock().now().nanoseconds * 1e-9
+            self._last_drift_check = self.ctx.now_s()
 
     def _execute_identify_dataset(self, goal_handle: Any) -> Any:
         """IdentifyDataset: any size, feedback per DE generation, cancel stops the DE."""
@@ -402,17 +434,18 @@ class CalibrationActions:
         request = IdentifyRequest(
             goal.method, goal.dataset_path, goal.scale, int(goal.seed), goal.apply
         )
-        result.calibration = self.outputs.calibration_msg(None)
+        result.calibration = self.ctx.outputs.calibration_msg(None)
         try:
+            ctx = self.ctx
             outcome = identify_dataset(
-                request, self.roots, self.state, self.runner, timeout=self.p["identify_timeout"],
+                request, ctx.roots, ctx.state, ctx.runner, timeout=ctx.p["identify_timeout"],
                 cancelled=lambda: goal_handle.is_cancel_requested, progress=progress,
-                error_model=self.p["error_model"], repeatability=repeatability(self.p),
+                error_model=ctx.p["error_model"], repeatability=repeatability(ctx.p),
             )  # fmt: skip
         except Cancelled as exc:
             return self._end(goal_handle, result, "cancel", str(exc))
         result.success = outcome.success
-        result.calibration = self.outputs.calibration_msg(outcome.calibration)
+        result.calibration = self.ctx.outputs.calibration_msg(outcome.calibration)
         if not outcome.success:  # refused (the reason says why), or not made active
             return self._end(goal_handle, result, "abort", outcome.message)
         result.message = outcome.message
@@ -421,7 +454,7 @@ class CalibrationActions:
 
     def _execute_move_tool_tip(self, goal_handle: Any, result: Any, _bag: Any) -> Any:
         goal = goal_handle.request
-        cal, drift_cov = self.state.compensated_with_covariance()  # drift model applied
+        cal, drift_cov = self.ctx.state.compensated_with_covariance()  # drift model applied
         result.drift_compensated = drift_cov is not None
         if cal is None or not cal.has_kinematics:
             raise Refused("no active calibration with kinematic parameters")
@@ -433,15 +466,15 @@ class CalibrationActions:
             raise Refused("the active calibration does not relate robot and image frames")
         try:
             x, y, pred = tool_tip_joints(
-                cal, goal.frame, goal.a, goal.b, goal.theta, self.driver.limits,
-                repeatability(self.p), drift_cov,
+                cal, goal.frame, goal.a, goal.b, goal.theta, self.ctx.driver.limits,
+                repeatability(self.ctx.p), drift_cov,
             )  # fmt: skip
         except UnreachableError as exc:
             raise ProcedureError(f"target unreachable: {exc}") from exc
         feedback = MoveToolTip.Feedback(stage="move")
         goal_handle.publish_feedback(feedback)
-        rig = RosRig(self, self.driver, self.inputs, self.p, goal_handle)
-        joints = UnidirectionalRig(rig, self.p["approach_margin"]).move(x, y, goal.theta)
+        rig = RosRig(self.ctx.node, self.ctx.driver, self.ctx.inputs, self.ctx.p, goal_handle)
+        joints = UnidirectionalRig(rig, self.ctx.p["approach_margin"]).move(x, y, goal.theta)
         result.x, result.y, result.theta = joints.x, joints.y, joints.theta
         result.u = result.v = result.error_m = math.nan
         fill_covariances(result, pred)

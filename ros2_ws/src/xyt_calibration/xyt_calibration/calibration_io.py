@@ -10,7 +10,8 @@ frames taken while its result travelled back count, no extra wait). With ``pipel
 (and a camera that publishes ``/camera/camera_info`` with each image's header) the rig
 also captures: `RosRig.capture` returns once a frame stamped after settling has been
 *taken* (its CameraInfo arrived), `RosRig.resolve` matches that frame's centroid by
-stamp later, while the stages already move to the next pose (issue 13).
+stamp later, while the stages already move to the next pose: the centroid leaves the
+critical path (docs/development.md, "Where a pose's time goes").
 """
 
 from __future__ import annotations
@@ -262,9 +263,9 @@ class RosRig:
     stamped after the last move's ``settled_at`` (+ settle_margin); a driver that leaves
     it 0, or a stamp before the goal was sent (another clock), falls back to when the
     result arrived. `bench_span_s()`: node-clock seconds from the first move's goal
-    to the last frame used (issue 13's bench time), from `start_joints` (the readings
-    when the first goal went out). `latency`: where each pose's time went (node clock;
-    `LatencyLog`).
+    to the last frame used (the bench time a design's `BenchTiming` predicts), from
+    `start_joints` (the readings when the first goal went out). `latency`: where each
+    pose's time went (node clock; `LatencyLog`).
 
     Pipelining (`pipeline`, `capture`, `resolve`: `procedures.Rig`) is on when the
     parameter says so and the camera has published a CameraInfo (else the sequential

@@ -1,4 +1,4 @@
-"""calibration_node's services, as a mixin of the node.
+"""calibration_node's services, around the node's `calibration_context.CalibrationContext`.
 
 ``identify`` (a dataset of at most `dataset_identify.MAX_SERVICE_ROWS` rows; larger
 ones through the ``identify_dataset`` action), ``get_calibration``,
@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from xyt_common.guard import guard_service
 from xyt_core.calibration_store import (
     Calibration,
     CalibrationError,
@@ -33,6 +34,8 @@ from xyt_interfaces.srv import (
     SaveCalibration,
 )
 
+from xyt_calibration.calibration_context import CalibrationContext
+from xyt_calibration.calibration_outputs import NS
 from xyt_calibration.dataset_identify import MAX_SERVICE_ROWS, IdentifyRequest, identify_dataset
 
 #: kinematics requests beyond these are refused: no XYΘ stage travels a metre [m, rad]
@@ -87,59 +90,71 @@ def fill_covariances(response: Any, prediction: ToolTipPrediction) -> None:
 
 
 class CalibrationServices:
-    """The services; the node provides state, roots, outputs, driver, runner and p."""
+    """calibration_node's services around its `CalibrationContext` (`serve` creates them)."""
 
-    state: Any
-    roots: Any
-    outputs: Any
-    driver: Any
-    runner: Any
-    p: dict[str, Any]
+    def __init__(self, ctx: CalibrationContext) -> None:
+        self.ctx = ctx
+
+    def serve(self) -> None:
+        """The services, under ``/xyt_calibration``."""
+        node = self.ctx.node
+        for srv_type, name, callback in (
+            (Identify, "identify", self._on_identify),
+            (GetCalibration, "get_calibration", self._on_get_calibration),
+            (LoadCalibration, "load_calibration", self._on_load_calibration),
+            (SaveCalibration, "save_calibration", self._on_save_calibration),
+            (ForwardKinematics, "forward_kinematics", self._on_forward_kinematics),
+            (InverseKinematics, "inverse_kinematics", self._on_inverse_kinematics),
+        ):
+            node.create_service(
+                srv_type, f"{NS}/{name}", guard_service(node, name, callback),
+                callback_group=self.ctx.group,
+            )  # fmt: skip
 
     def _on_identify(self, request: Identify.Request, response: Identify.Response) -> Any:
         req = IdentifyRequest(
             request.method, request.dataset_path, request.scale, int(request.seed), request.apply
         )
         outcome = identify_dataset(
-            req, self.roots, self.state, self.runner,
-            timeout=self.p["identify_timeout"], max_rows=MAX_SERVICE_ROWS,
-            error_model=self.p["error_model"], repeatability=repeatability(self.p),
+            req, self.ctx.roots, self.ctx.state, self.ctx.runner,
+            timeout=self.ctx.p["identify_timeout"], max_rows=MAX_SERVICE_ROWS,
+            error_model=self.ctx.p["error_model"], repeatability=repeatability(self.ctx.p),
         )  # fmt: skip
         response.success, response.message = outcome.success, outcome.message
-        response.calibration = self.outputs.calibration_msg(outcome.calibration)
+        response.calibration = self.ctx.outputs.calibration_msg(outcome.calibration)
         return response
 
     def _on_get_calibration(self, _request: Any, response: GetCalibration.Response) -> Any:
-        cal, path = self.state.snapshot()
+        cal, path = self.ctx.state.snapshot()
         response.success = cal is not None
         response.message = f"{cal.method} calibration" if cal else "no active calibration"
-        response.calibration = self.outputs.calibration_msg(cal)
+        response.calibration = self.ctx.outputs.calibration_msg(cal)
         response.path = path
         return response
 
     def _on_load_calibration(
         self, request: LoadCalibration.Request, response: LoadCalibration.Response
     ) -> Any:
-        response.calibration = self.outputs.calibration_msg(None)
-        store = self.state.store
+        response.calibration = self.ctx.outputs.calibration_msg(None)
+        store = self.ctx.state.store
         try:
-            path = self.roots.resolve(request.path) if request.path else store.active_path
+            path = self.ctx.roots.resolve(request.path) if request.path else store.active_path
             # bounded, regular files only, UTF-8, every value checked (field named)
             cal = read_calibration(path)
         except (CalibrationError, DataPathError) as exc:
             response.success = False
             response.message = bounded(f"refused: {exc}")
             return response
-        self.state.activate(cal, str(path))
+        self.ctx.state.activate(cal, str(path))
         response.success = True
         response.message = bounded(f"loaded the {cal.method} calibration from {bounded_path(path)}")
-        response.calibration = self.outputs.calibration_msg(cal)
+        response.calibration = self.ctx.outputs.calibration_msg(cal)
         return response
 
     def _on_save_calibration(
         self, request: SaveCalibration.Request, response: SaveCalibration.Response
     ) -> Any:
-        cal, _ = self.state.snapshot()
+        cal, _ = self.ctx.state.snapshot()
         if cal is None:
             response.success = False
             response.message = "no active calibration to save"
@@ -151,15 +166,15 @@ class CalibrationServices:
                         f"a calibration is saved as .yaml or .yml, got {bounded_path(request.path)}"
                     )
                 # inside the roots, existing folders only, atomic, mode 0o644
-                path = str(self.roots.write_text(request.path, calibration_yaml(cal)))
+                path = str(self.ctx.roots.write_text(request.path, calibration_yaml(cal)))
             else:
-                path = str(self.state.store.save(cal, self.driver.known_limits))
+                path = str(self.ctx.state.store.save(cal, self.ctx.driver.known_limits))
         except (DataPathError, OSError) as exc:
             response.success = False
             response.message = bounded(f"refused: cannot save: {exc}")
             return response
-        with self.state.lock:
-            self.state.active_path = path
+        with self.ctx.state.lock:
+            self.ctx.state.active_path = path
         response.success = True
         response.path = path
         response.message = bounded(f"saved the {cal.method} calibration to {bounded_path(path)}")
@@ -168,7 +183,7 @@ class CalibrationServices:
     def _on_forward_kinematics(
         self, request: ForwardKinematics.Request, response: ForwardKinematics.Response
     ) -> Any:
-        cal, drift_cov = self.state.compensated_with_covariance()  # drift model applied
+        cal, drift_cov = self.ctx.state.compensated_with_covariance()  # drift model applied
         response.drift_compensated = drift_cov is not None
         response.robot_x = response.robot_y = response.u = response.v = math.nan
         if cal is None or not cal.has_kinematics:
@@ -181,7 +196,7 @@ class CalibrationServices:
             response.message = problem
             return response
         pred = predict_tool_tip(
-            cal, request.x, request.y, request.theta, repeatability(self.p), drift_cov
+            cal, request.x, request.y, request.theta, repeatability(self.ctx.p), drift_cov
         )
         p = pred.robot
         response.success = bool(np.all(np.isfinite(p)))
@@ -198,7 +213,7 @@ class CalibrationServices:
     def _on_inverse_kinematics(
         self, request: InverseKinematics.Request, response: InverseKinematics.Response
     ) -> Any:
-        cal, drift_cov = self.state.compensated_with_covariance()  # drift model applied
+        cal, drift_cov = self.ctx.state.compensated_with_covariance()  # drift model applied
         response.drift_compensated = drift_cov is not None
         response.x = response.y = math.nan
         response.theta = request.theta
@@ -215,8 +230,8 @@ class CalibrationServices:
             if problem:
                 raise UnreachableError(problem)
             x, y, pred = tool_tip_joints(
-                cal, request.frame, request.a, request.b, request.theta, self.driver.limits,
-                repeatability(self.p), drift_cov,
+                cal, request.frame, request.a, request.b, request.theta, self.ctx.driver.limits,
+                repeatability(self.ctx.p), drift_cov,
             )  # fmt: skip
         except UnreachableError as exc:
             response.success = False
