@@ -1,6 +1,6 @@
 """Helper of test_kill9 and benchmarks/robustness.py: kill -9 of calibration_node mid-session.
 
-What survived (issue 14).
+What survived: a killed session loses no sample it published.
 
 `kill9_session(work)` brings up the simulated graph, starts a short
 self-calibration (12 poses, 30° apart, session recorded), sends SIGKILL to

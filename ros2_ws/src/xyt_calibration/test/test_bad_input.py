@@ -1,4 +1,4 @@
-"""Standing bad-input suite of calibration_node over DDS (issue 14).
+"""Standing bad-input suite of calibration_node over DDS: each bad request refused, with a reason.
 
 One calibration_node process (no driver: every bad goal must be refused before a
 move) with data roots full of hostile files (xyt_testing.bad_input): a few

@@ -1,4 +1,5 @@
-"""calibration_node with error_model=extended on the simulated bench (issue 11, node side).
+"""calibration_node with error_model=extended on the simulated bench (the extended model's
+node side).
 
 One small graph on the `bench` budget (seed 2: its rotary run-out leaves the plain model
 about 1 µm off at Θ = 0), thermal terms off so the bench stands still between the

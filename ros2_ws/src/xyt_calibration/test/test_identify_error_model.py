@@ -1,4 +1,4 @@
-"""Identify / IdentifyDataset honour error_model and λ's σ like ClassicalCalibrate (issue 11).
+"""Identify / IdentifyDataset honour error_model and λ's σ like ClassicalCalibrate.
 
 No ROS: `dataset_identify.identify_dataset` (what the Identify service and the
 IdentifyDataset action call) on a classical dataset measured on the simulated bench's

@@ -1,4 +1,5 @@
-"""kill -9 of calibration_node at pose 6 of 12 of a self-calibration (issue 14).
+"""kill -9 of calibration_node at pose 6 of 12 of a self-calibration: what was recorded
+before the kill survives it.
 
 The CSV keeps every published sample but at most one, and the session bag,
 recovered record by record, loses at most the last second.

@@ -1,4 +1,5 @@
-"""Resuming an interrupted self-calibration through calibration_node (issue 14).
+"""Resuming an interrupted self-calibration through calibration_node: no sample collected
+twice or lost.
 
 One simulated graph: a 12-pose self-calibration is cancelled after 6 poses (on
 feedback), then resumed from its dataset with `resume_dataset`: the kept poses

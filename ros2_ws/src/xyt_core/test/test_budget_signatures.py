@@ -1,6 +1,6 @@
 """Bench error terms leave their documented signature in the identification's residuals.
 
-Issue 10's tests, through the code under test: synthetic classical measurements from
+Each term's signature, through the code under test: synthetic classical measurements from
 the simulated bench's physics (xyt_sim, the truth) with one error term set alone, the
 plain model identified by xyt_core, and the residuals it leaves compared with what the
 term predicts (docs/error_budget.md). Noise-free, so the signature is the whole residual.

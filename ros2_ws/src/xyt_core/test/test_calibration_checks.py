@@ -1,4 +1,4 @@
-"""Only physical calibrations (issue 14): every value checked, files read safely."""
+"""Only physical calibrations are loaded: every value checked, files read safely."""
 
 import math
 import os

@@ -1,4 +1,4 @@
-"""Dataset import format and reader limits (issue 14)."""
+"""Dataset import format and reader limits (a hostile file is refused, not read whole)."""
 
 import os
 

@@ -1,4 +1,5 @@
-"""Property-based fuzzing of the dataset CSV and calibration YAML readers (issue 14).
+"""Property-based fuzzing of the dataset CSV and calibration YAML readers: bad input gets a
+clear error, never a crash.
 
 Any byte string either loads into a valid object or raises the reader's documented
 error type (DatasetFormatError, CalibrationFileError) with a bounded message; never

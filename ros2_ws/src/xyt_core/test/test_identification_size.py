@@ -1,4 +1,5 @@
-"""Bounded identification (issue 14): linear memory, size limits, exact chunked sums."""
+"""Bounded identification, so that a large dataset cannot exhaust memory: linear memory, size
+limits, exact chunked sums."""
 
 import itertools
 import math
@@ -86,7 +87,7 @@ def test_reported_cost_of_large_sets_is_the_projected_eq2(monkeypatch):
 
 
 def test_twenty_thousand_rows_identify_in_linear_memory():
-    # before issue 14 this took 9.5 GB (all N(N−1)/2 pairs at once)
+    # all N(N−1)/2 pairs at once, as the self-calibration cost once had them, took 9.5 GB
     n = 20_000
     thetas = RNG.uniform(0.0, 2 * math.pi, n)
     d = self_calibration_dataset(thetas=thetas, seed=1)

@@ -1,4 +1,5 @@
-"""Pipelined collection (issue 13, "no idle waits") against a fake rig on a simulated clock.
+"""Pipelined collection against a fake rig on a simulated clock: no idle waits, the next
+move goes out while the last frame's centroid is found.
 
 `ClockedRig` keeps a clock: a move takes its travel, settling and the driver's round
 trip; the camera takes a frame every `FRAME` s, showing where the stage is at that

@@ -225,7 +225,7 @@ def test_notes_read_only_finite_values():
     assert np.isfinite(TRUE.length)
 
 
-# -- issue 13: designed runs, the one-step servo, bench time ----------------------------------
+# -- designed runs, the one-step servo, bench time -------------------------------------------
 
 
 class ClockedRig(FakeRig):

@@ -1,4 +1,5 @@
-"""Bad goals and requests to the stage interface over DDS: sim_stage and driver_node (issue 14).
+"""Bad goals and requests to the stage interface over DDS, each refused with a reason:
+sim_stage and driver_node.
 
 Both backends in one module (one process each, the driver on the controller
 emulators): every bad goal of `xyt_testing.bad_input.stage_corpus` is refused

@@ -1,4 +1,5 @@
-"""A standing corpus of bad requests, and the bookkeeping of sending it over DDS (issue 14).
+"""A standing corpus of bad requests, and the bookkeeping of sending it over DDS: bad input
+must get a clear error.
 
 Used by the bad-input tests of each node package and by ``benchmarks/robustness.py``:
 

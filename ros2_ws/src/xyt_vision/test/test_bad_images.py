@@ -1,4 +1,4 @@
-"""A corpus of malformed images to vision_node over DDS (issue 14).
+"""A corpus of malformed images to vision_node over DDS: each refused with a reason, the node alive.
 
 Wrong and giant encodings, steps and sizes that do not match the data, sides
 beyond any camera, truncated and oversized data: each frame must come back as a
