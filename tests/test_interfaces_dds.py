@@ -15,6 +15,8 @@ from xyt_interfaces.msg import Centroid  # noqa: E402
 from xyt_interfaces.srv import InverseKinematics  # noqa: E402
 from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 PEER = Path(xyt_testing.echo_peer.__file__)
 
 

@@ -38,6 +38,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+pytestmark = pytest.mark.ros
+
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "ros2_ws" / "src"
 LAUNCH_FILES = sorted(SRC.glob("*/launch/*.launch.py"))

@@ -172,6 +172,7 @@ def test_dependencies_point_down(pkg):
     assert not upward, f"{pkg} (layer {LAYERS[pkg]}) depends on {sorted(upward)} at or above it"
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("pkg", ROS_FREE)
 def test_ros_free_packages_import_no_ros(pkg):
     pkg_dir = packages().get(pkg)

@@ -14,6 +14,8 @@ pytest.importorskip("ament_index_python", reason="needs the ROS wheels (scripts/
 
 from xyt_testing.ros import executable_path  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 SRC = Path(__file__).resolve().parent.parent / "ros2_ws" / "src"
 
 

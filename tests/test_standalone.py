@@ -63,6 +63,7 @@ def test_the_patterns_catch_what_they_must():
     assert not SHARED_FOLDER.search("rmw_fastrtps_shared_cpp/include, share/ament_index")
 
 
+@pytest.mark.ros
 def test_no_tracked_file_names_a_machine_path():
     offences = [o for path in _tracked_files() for o in _offences(path)]
     assert not offences, "machine-specific paths (use a repository-relative path):\n" + "\n".join(

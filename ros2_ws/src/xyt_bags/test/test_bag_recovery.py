@@ -127,6 +127,7 @@ def test_flush_if_due_and_explicit_flush(tmp_path):
         BagWriter(tmp_path / "c", flush_period_s=float("nan"))
 
 
+@pytest.mark.ros
 def test_kill_9_of_a_recording_loses_at_most_one_second(tmp_path):
     """A real writer process killed with SIGKILL while idle after 300 messages (6 s)."""
     path = tmp_path / "session"

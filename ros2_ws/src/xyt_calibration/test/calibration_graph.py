@@ -74,8 +74,7 @@ def calibration_graph(
         client_node = Node(f"{name}_test_client", context=ros.context)
         spinner = Spinner(client_node)
         client = CalibrationClient(client_node)
-        for kind, refused in REFUSED_GOALS.items():
-            warm_up(client, kind, **refused)
+        warm_up_all(client, REFUSED_GOALS)
         yield RunningGraph(graph, ros, client)
     finally:
         if spinner is not None:
@@ -90,35 +89,55 @@ def calibration_graph(
 
 
 def warm_up(client: CalibrationClient, kind: str, tries: int = 6, **refused: Any) -> None:
-    """Round-trip a goal the node refuses (`refused` fields) until one is answered.
+    """Round-trip a goal the node refuses (`refused` fields) until one is answered."""
+    warm_up_all(client, {kind: refused}, tries)
+
+
+def warm_up_all(
+    client: CalibrationClient, refused_goals: dict[str, dict[str, Any]], tries: int = 6
+) -> None:
+    """Round-trip, for every action of `refused_goals`, a goal the node refuses (its
+    fields), all at once, until each is answered.
 
     A fresh action client's first goal response can be lost while the server has not yet
     discovered the client's response reader (docs/development.md), and so can its first
     result (get_result is a service of its own; `wait_result` asks for it again): either is
-    waited for with a timeout and another refused goal sent; a goal that must not
-    be sent twice (one that moves the stages) goes after this. A refused goal is safe to
-    send again.
+    waited for with a timeout and another refused goal sent; a goal that must not be sent
+    twice (one that moves the stages) goes after this. A refused goal is safe to send
+    again. The actions' goals go out together, so their discoveries and round trips
+    overlap: the warm-up takes about one round trip, not one per action.
     """
-    action = client.clients[kind]
-    assert action.wait_for_server(timeout_sec=120.0), f"no {kind} action server"
+    for kind in refused_goals:
+        action = client.clients[kind]
+        assert action.wait_for_server(timeout_sec=120.0), f"no {kind} action server"
+    pending = dict(refused_goals)
     for _ in range(tries):
-        try:
-            handle = wait_future(action.send_goal_async(client.goal(kind, **refused)), 10.0,
-                                 f"{kind} warm-up goal response")  # fmt: skip
-        except WaitTimeout:
-            continue
-        assert handle.accepted, f"{kind} warm-up goal rejected"
-        try:
-            response = wait_result(handle, 20.0, f"{kind} warm-up result")
-        except WaitTimeout:
-            # the result comes through its own service, whose first response can be lost
-            # the same way (a clean-clone run under load lost it): another refused goal
-            continue
-        # a warm-up goal that ran would have moved the stages: it must have been refused
-        assert response.status == GoalStatus.STATUS_ABORTED, (kind, response.result.message)
-        assert response.result.message.startswith("refused: "), (kind, response.result.message)
-        return
-    raise AssertionError(f"no answer to {tries} {kind} warm-up goals")
+        sent = {
+            kind: client.clients[kind].send_goal_async(client.goal(kind, **fields))
+            for kind, fields in pending.items()
+        }
+        handles = {}
+        for kind, future in sent.items():
+            try:
+                handles[kind] = wait_future(future, 10.0, f"{kind} warm-up goal response")
+            except WaitTimeout:
+                continue
+            assert handles[kind].accepted, f"{kind} warm-up goal rejected"
+        for kind, handle in handles.items():
+            try:
+                response = wait_result(handle, 20.0, f"{kind} warm-up result")
+            except WaitTimeout:
+                # the result comes through its own service, whose first response can be
+                # lost the same way (a clean-clone run under load lost it): another goal
+                continue
+            # a warm-up goal that ran would have moved the stages: it must have been refused
+            message = response.result.message
+            assert response.status == GoalStatus.STATUS_ABORTED, (kind, message)
+            assert message.startswith("refused: "), (kind, message)
+            del pending[kind]
+        if not pending:
+            return
+    raise AssertionError(f"no answer to {tries} warm-up goals of {sorted(pending)}")
 
 
 # -- identified parameters against the simulator's truth --------------------------------------

@@ -1,11 +1,15 @@
 """calibration_node on the simulated graph: separate processes, simulated clock.
 
-One graph (sim_stage, sim_camera, vision_node, calibration_node) for the module;
-the tests run in file order and build on each other: scale -> self -> classical
--> validation of both models -> services -> failures -> cancel -> vision stopped
-(last: it kills the vision node). Sizes are small so the module takes about two
-minutes; identified parameters are checked against the simulator's truth within
-3 standard deviations as reported by the node.
+One graph (sim_stage, sim_camera, vision_node, calibration_node) for the module. The
+calibrations the later tests need are module fixtures, each run once, when a test first
+asks for it: scale -> self -> classical -> validation of both models (`scale_run`,
+`self_run`, `classical_run`, `self_validation`, `classical_validation`). The test named
+after each asserts on its run; every other test asks for the state it needs, so each
+test also runs alone (`pytest path::test`). In file order the runs come in the same
+order as their tests; the failure tests follow, then cancel, then vision stopped (last:
+it kills the vision node). Sizes are small so the module takes about two minutes;
+identified parameters are checked against the simulator's truth at the family-wise
+bound of `calibration_graph.assert_matches_truth`.
 
 Truth of u0, v0: the encoders lead the platform by half the backlash in the
 direction of motion and every pose is approached moving +X, +Y, so the classical
@@ -89,7 +93,6 @@ class Sim:
     work: Path
     measurements: list[Any]
     markers: list[Any] = field(default_factory=list)
-    results: dict[str, Any] = field(default_factory=dict)
 
     def run(self, kind: str, timeout: float = 600.0, feedback: Any = None, **fields: Any):
         got: list[Any] = []
@@ -108,6 +111,25 @@ class Sim:
         return self.graph.log_tail("calibration_node", 20)
 
 
+@dataclass
+class Run:
+    """One action run by a fixture: its status, result and feedback."""
+
+    status: int
+    result: Any
+    feedback: list[Any]
+    measurements_before: int = 0  # Measurement messages received before the run
+
+
+def _succeeded(sim: Sim, kind: str, **fields: Any) -> Run:
+    """Run `kind`; the later tests build on it, so it must succeed (an error in their
+    set-up otherwise, with the node's message)."""
+    before = len(sim.measurements)
+    status, result, feedback = sim.run(kind, **fields)
+    assert status == GoalStatus.STATUS_SUCCEEDED, f"{kind} {fields}: {result.message}"
+    return Run(status, result, feedback, before)
+
+
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
     work = tmp_path_factory.mktemp("calibration_node")
@@ -121,7 +143,42 @@ def sim(tmp_path_factory):
         yield Sim(g.graph, g.ros, g.client, read_truth(g.ros.node), work, measurements, markers)
 
 
-# -- issue 15: /robot_description and /xyt_calibration/markers --------------------------------
+@pytest.fixture(scope="module")
+def scale_run(sim) -> Run:
+    """The scale factor, applied: the active calibration's lambda."""
+    return _succeeded(sim, "scale", repetitions=1, apply=True)
+
+
+@pytest.fixture(scope="module")
+def self_run(sim, scale_run) -> Run:
+    """The self-calibration (8 poses, servo from the scale's Jacobian), applied."""
+    del scale_run
+    return _succeeded(sim, "self", poses=8, theta_step=math.radians(45.0), seed=3, apply=True)
+
+
+@pytest.fixture(scope="module")
+def classical_run(sim, scale_run) -> Run:
+    """A classical calibration of 100 measurements (needs lambda), not applied."""
+    del scale_run
+    return _succeeded(sim, "classical", measurements=100, seed=5, apply=False)
+
+
+@pytest.fixture(scope="module")
+def self_validation(sim, self_run) -> Run:
+    """Validate(self): also locates the robot frame in the image (u0, v0 of the active
+    self calibration), which the kinematics, move and design tests use."""
+    del self_run
+    return _succeeded(sim, "validate", model="self", cycles=2)
+
+
+@pytest.fixture(scope="module")
+def classical_validation(sim, classical_run, self_validation) -> Run:
+    """Validate(classical), after Validate(self): the last validation the markers show."""
+    del classical_run, self_validation
+    return _succeeded(sim, "validate", model="classical", cycles=2)
+
+
+# -- /robot_description and /xyt_calibration/markers ------------------------------------------
 
 
 def _by_key(array: MarkerArray) -> dict[tuple[str, int], Any]:
@@ -197,8 +254,8 @@ def test_high_rate_inputs_are_on_the_side_node(sim):
         assert "calibration_node" not in subscribers(topic)
 
 
-def test_scale_factor_matches_the_camera(sim):
-    status, result, feedback = sim.run("scale", repetitions=1, apply=True)
+def test_scale_factor_matches_the_camera(sim, scale_run):
+    status, result, feedback = scale_run.status, scale_run.result, scale_run.feedback
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert result.measurements == 5 and feedback[-1].progress == pytest.approx(1.0)
     # scale_std is the spread of one increment; the estimate averages 4 of them. One
@@ -212,14 +269,11 @@ def test_scale_factor_matches_the_camera(sim):
         CalibrationMsg, "/xyt_calibration/calibration", lambda m: m.scale > 0, qos=LATCHED
     )
     assert latched.scale == pytest.approx(result.scale)
-    sim.results["scale"] = result
 
 
-def test_self_calibration_matches_the_truth(sim):
-    before = len(sim.measurements)
-    status, result, feedback = sim.run(
-        "self", poses=8, theta_step=math.radians(45.0), seed=3, apply=True
-    )
+def test_self_calibration_matches_the_truth(sim, self_run):
+    before = self_run.measurements_before
+    status, result, feedback = self_run.status, self_run.result, self_run.feedback
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert result.poses_collected == 8
     assert_matches_truth(result.calibration, sim.truth)
@@ -245,14 +299,11 @@ def test_self_calibration_matches_the_truth(sim):
     }
     store = read_calibration(sim.work / "calibration" / "calibration.yaml")
     assert store.method == "self" and store.length == pytest.approx(result.calibration.length)
-    sim.results["self"] = result
 
 
-def test_markers_show_the_self_calibration_circle(sim):
-    """Issue 15: the circle arrived as it was collected and, identified, as fitted; in
-    base_link metres, against the simulator's true tool tip (the servo held it still)."""
-    if "self" not in sim.results:
-        pytest.skip("needs the self-calibration of the test above")
+def test_markers_show_the_self_calibration_circle(sim, self_run):
+    """The circle arrived as it was collected and, identified, as fitted; in base_link
+    metres, against the simulator's true tool tip (the servo held it still)."""
     collected = ("self_calibration/collected", 0)
     counts = [len(k[collected].points) for k in map(_by_key, list(sim.markers)) if collected in k]
     assert any(0 < n < 8 for n in counts), f"no partial circle while collecting: {counts}"
@@ -270,7 +321,7 @@ def test_markers_show_the_self_calibration_circle(sim):
     centre = _xy(last["self_calibration/centre", 0].pose.position)
     assert np.hypot(*(centre - tip)) < 1.5e-6, (centre, tip)
     ring = np.array([_xy(p) for p in last["self_calibration/fitted", 0].points])
-    identified = sim.results["self"].calibration.length
+    identified = self_run.result.calibration.length
     assert np.hypot(*(ring - centre).T) == pytest.approx(identified, rel=1e-6)
     # the self calibration is active: the predicted tool tip (eq. 1 of the joint
     # readings) is where the true one is
@@ -279,15 +330,13 @@ def test_markers_show_the_self_calibration_circle(sim):
     assert np.hypot(*(predicted - tip)) < 1.5e-6, (predicted, tip)
 
 
-def test_self_calibration_session_bag_reidentifies_to_the_live_result(sim):
-    """Issue 7: the sequence was recorded as a rosbag2 bag; offline identification from
+def test_self_calibration_session_bag_reidentifies_to_the_live_result(self_run):
+    """The sequence was recorded as a rosbag2 session bag; offline identification from
     it (same seed) gives the parameters of the live run."""
-    if "self" not in sim.results:
-        pytest.skip("needs the self-calibration of the test above")
     from xyt_bags.bag import BagReader
     from xyt_bags.bag_dataset import reidentify_from_bag
 
-    live = sim.results["self"]
+    live = self_run.result
     bag = Path(live.message.rsplit("(session bag: ", 1)[1].rstrip(")"))
     with BagReader(bag) as reader:
         topics = reader.topics
@@ -302,8 +351,8 @@ def test_self_calibration_session_bag_reidentifies_to_the_live_result(sim):
         assert offline.value(name) == pytest.approx(getattr(live.calibration, name), rel=1e-9)
 
 
-def test_classical_calibration_matches_the_truth(sim):
-    status, result, feedback = sim.run("classical", measurements=100, seed=5, apply=False)
+def test_classical_calibration_matches_the_truth(sim, classical_run):
+    status, result, feedback = classical_run.status, classical_run.result, classical_run.feedback
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert result.measurements_collected == 100
     assert_matches_truth(result.calibration, encoder_frame_truth(sim.truth))
@@ -311,14 +360,12 @@ def test_classical_calibration_matches_the_truth(sim):
     data = read_dataset(result.dataset_path)
     assert len(data) == 100 and set(np.unique(data.pose)) == {0, 1, 2, 3, 4}
     assert (Path(result.report_path) / "classical-residuals.png").is_file()
-    sim.results["classical"] = result
 
 
 @pytest.mark.parametrize("model", ["self", "classical"])
-def test_iso9283_validation(sim, model):
-    if model not in sim.results:
-        pytest.skip(f"needs the {model} calibration of the test above")
-    status, result, _ = sim.run("validate", model=model, cycles=2)
+def test_iso9283_validation(request, model):
+    run = request.getfixturevalue(f"{model}_validation")
+    status, result = run.status, run.result
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert result.frame == ("robot" if model == "self" else "image")
     assert len(result.points) == 5 and all(len(p.attained_a) == 2 for p in result.points)
@@ -327,27 +374,28 @@ def test_iso9283_validation(sim, model):
     p1 = result.points[0]
     expected = (200e-6, 150e-6) if model == "self" else (500.0, 350.0)
     assert (p1.target_a, p1.target_b) == pytest.approx(expected)
-    metres_per_unit = 1.0 if model == "self" else sim.results["classical"].calibration.scale
+    metres_per_unit = (
+        1.0
+        if model == "self"
+        else request.getfixturevalue("classical_run").result.calibration.scale
+    )
     ap = math.hypot(np.mean(p1.attained_a) - p1.target_a, np.mean(p1.attained_b) - p1.target_b)
     assert p1.ap_m == pytest.approx(ap * metres_per_unit, rel=1e-9)
     assert (Path(result.report_path) / f"iso9283-{model}.png").is_file()
-    # issue 11: the predicted σ beside AP / RP (parameters + repeatability; ideal bench)
+    # the predicted σ beside AP / RP (parameters + repeatability; ideal bench)
     assert all(0 < p.predicted_sigma_m < 1e-6 for p in result.points), result.points
     # the centroid's noise measured at rest (noise_frames 10): sim_camera's photon and read
     # noise through find_sphere give a few 1e-3 px; a floor that moved between its frames
     # would read the stage's repeatability, ~0.1 px, and an assumed one 0.1 px
     assert 3e-4 < result.centroid_sigma_px < 0.02, result.centroid_sigma_px
-    sim.results[f"validate-{model}"] = result
 
 
-def test_markers_show_the_validation_points(sim):
-    """Issue 15: the last validation's ISO 9283 points (classical: image frame, mapped
-    to base_link through its camera model), AP and RP circles in metres; and the
-    measured tool tip (centroid through the active camera model) at the true one."""
-    result = sim.results.get("validate-classical")
-    if result is None:
-        pytest.skip("needs the classical validation")
-    cal = sim.results["classical"].calibration
+def test_markers_show_the_validation_points(sim, classical_run, classical_validation):
+    """The last validation's ISO 9283 points (classical: image frame, mapped to base_link
+    through its camera model), AP and RP circles in metres; and the measured tool tip
+    (centroid through the active camera model) at the true one."""
+    result = classical_validation.result
+    cal = classical_run.result.calibration
     camera = CameraParameters(cal.scale, cal.zeta, cal.u0, cal.v0)
     targets = [image_to_robot(np.array([p.target_a, p.target_b]), camera) for p in result.points]
 
@@ -372,14 +420,13 @@ def test_markers_show_the_validation_points(sim):
         assert np.hypot(*(at - tip)) < 1.5e-6, (name, at, tip)
 
 
-def test_classical_frames_are_pipelined_and_matched_by_stamp(sim):
-    """Issue 13: a classical run moves on once a pose's frame is taken (its
+def test_classical_frames_are_pipelined_and_matched_by_stamp(sim, scale_run):
+    """A classical run moves on once a pose's frame is taken (its
     /camera/camera_info); each recorded centroid is that frame's (same stamp, same u, v in
     the session bag), and the true tool tip when the frame was exposed (sim_camera stamps
     a frame with its tool-tip sample) is where the recorded joints put it: no frame taken
     while the stages moved to or away from a pose was used."""
-    if "classical" not in sim.results:
-        pytest.skip("needs the scale and a classical calibration")
+    del scale_run  # lambda, which a classical run needs
     from xyt_bags.bag import BagReader
 
     tips: list[Any] = []
@@ -431,8 +478,8 @@ def test_classical_frames_are_pipelined_and_matched_by_stamp(sim):
     assert not off, f"frames away from the recorded pose (row, um): {off}"
 
 
-def test_robot_description_has_the_active_calibration(sim):
-    """Issue 15: a late subscriber gets the URDF of the active calibration (latched): its
+def test_robot_description_has_the_active_calibration(sim, self_run):
+    """A late subscriber gets the URDF of the active calibration (latched): its
     tool-tip FK (yourdfpy) is kinematics.tool_tip_position with the active γ, L, τ; the
     joint limits are the driver's; the same file is beside the store's YAML."""
     got = sim.ros.call(GetCalibration, "/xyt_calibration/get_calibration", GetCalibration.Request())
@@ -442,11 +489,12 @@ def test_robot_description_has_the_active_calibration(sim):
     assert _urdf_tip_error(xml, params) < 1e-12
     assert _x_limit(xml) == X_MAX
     assert (sim.work / "calibration" / "calibration.urdf").read_text() == xml
-    report = Path(sim.results["self"].report_path) / "calibration-self.urdf"
+    report = Path(self_run.result.report_path) / "calibration-self.urdf"
     assert _x_limit(report.read_text()) == X_MAX
 
 
-def test_kinematics_services_use_the_active_calibration(sim):
+def test_kinematics_services_use_the_active_calibration(sim, self_validation):
+    del self_validation  # the active calibration: self, with u0, v0 located by Validate
     got = sim.ros.call(GetCalibration, "/xyt_calibration/get_calibration", GetCalibration.Request())
     assert got.success and got.calibration.method == "self"
     cal = got.calibration
@@ -461,7 +509,7 @@ def test_kinematics_services_use_the_active_calibration(sim):
     assert fk.success and (fk.robot_x, fk.robot_y) == pytest.approx(tuple(p), abs=1e-12)
     camera = CameraParameters(cal.scale, cal.zeta, cal.u0, cal.v0)
     assert fk.has_image and (fk.u, fk.v) == pytest.approx(tuple(robot_to_image(p, camera)))
-    # issue 11: predicted covariances, symmetric PSD, of the repeatability's size and more
+    # predicted covariances, symmetric PSD, of the repeatability's size and more
     for flat, low, high in ((fk.robot_covariance, 1e-8, 1e-6), (fk.image_covariance, 1e-2, 2.0)):
         c = np.asarray(flat).reshape(2, 2)
         assert np.allclose(c, c.T, rtol=1e-9, atol=0) and np.linalg.eigvalsh(c).min() >= 0, c
@@ -481,10 +529,8 @@ def test_kinematics_services_use_the_active_calibration(sim):
     assert not far.success and "X joint" in far.message
 
 
-def test_identify_from_the_dataset_reproduces_the_live_result(sim):
-    live = sim.results.get("classical")
-    if live is None:
-        pytest.skip("needs the classical calibration")
+def test_identify_from_the_dataset_reproduces_the_live_result(sim, classical_run):
+    live = classical_run.result
     response = sim.ros.call(
         Identify,
         "/xyt_calibration/identify",
@@ -510,7 +556,8 @@ def test_identify_from_the_dataset_reproduces_the_live_result(sim):
     assert not outside.success and "outside the data roots" in outside.message
 
 
-def test_save_and_load_calibration(sim, tmp_path):
+def test_save_and_load_calibration(sim, self_validation, tmp_path):
+    del self_validation  # the active calibration: the validated self calibration
     outside = sim.ros.call(
         SaveCalibration,
         "/xyt_calibration/save_calibration",
@@ -540,9 +587,10 @@ def test_save_and_load_calibration(sim, tmp_path):
     assert not bad.success and "parameters" in bad.message
 
 
-def test_loading_another_calibration_republishes_the_urdf(sim):
-    """Issue 15: LoadCalibration of other values gives a new /robot_description with them;
+def test_loading_another_calibration_republishes_the_urdf(sim, self_validation):
+    """LoadCalibration of other values gives a new /robot_description with them;
     loading the stored one back restores it (the tests after this one use it)."""
+    del self_validation  # the stored calibration
     stored = sim.work / "calibration" / "calibration.yaml"
     original = read_calibration(stored)
     other = original.with_updates(
@@ -561,7 +609,8 @@ def test_loading_another_calibration_republishes_the_urdf(sim):
         assert _urdf_tip_error(xml, params) < 1e-12
 
 
-def test_move_tool_tip_in_the_image(sim):
+def test_move_tool_tip_in_the_image(sim, self_validation):
+    del self_validation  # the active calibration's image relation
     status, result, _ = sim.run("move", frame="image", a=520.0, b=400.0, theta=0.0, measure=True)
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert result.measured and result.error_m < 1.0e-6, result.message
@@ -577,10 +626,11 @@ def test_move_tool_tip_in_the_image(sim):
     assert (result.x, result.y) == pytest.approx((x, y), abs=0.05e-6)
 
 
-def test_designed_self_calibration_one_step_servo_matches_the_truth(sim):
-    """Issue 13: design 'optimal' from the active (validated self) calibration as prior;
-    the predicted sigma comes before any motion, the one-step servo takes at most two
-    settled frames per pose, and the result says the bench time it took."""
+def test_designed_self_calibration_one_step_servo_matches_the_truth(sim, self_validation):
+    """Design 'optimal' from the active (validated self) calibration as prior; the
+    predicted sigma comes before any motion, the one-step servo takes at most two settled
+    frames per pose, and the result says the bench time it took."""
+    del self_validation  # the prior
     status, result, feedback = sim.run("self", design="optimal", poses=8, seed=3, apply=False)
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert result.poses_collected == 8
@@ -595,7 +645,8 @@ def test_designed_self_calibration_one_step_servo_matches_the_truth(sim):
     assert len(data) == 8 and data.metadata["servo"] == "one-step"
 
 
-def test_unreachable_target_sigma_is_refused_before_any_motion(sim):
+def test_unreachable_target_sigma_is_refused_before_any_motion(sim, self_validation):
+    del self_validation  # the prior of the optimal design
     csvs = set((sim.work / "sessions").glob("*.csv"))
     bags = set((sim.work / "sessions").glob("*-bag"))
     t0, before, _ = _joint_state(sim)
@@ -613,7 +664,8 @@ def test_unreachable_target_sigma_is_refused_before_any_motion(sim):
     assert np.all(velocity == 0.0) and after == pytest.approx(before, abs=1e-9)
 
 
-def test_unreachable_validation_point_is_reported(sim):
+def test_unreachable_validation_point_is_reported(sim, self_validation):
+    del self_validation  # a self calibration to validate
     status, result, _ = sim.run(
         "validate", model="self", cycles=2, points_a=[200e-6, 9e-3], points_b=[150e-6, 0.0]
     )
@@ -660,7 +712,8 @@ def _seconds(stamp):
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def test_cancel_stops_the_stages_and_keeps_the_samples(sim):
+def test_cancel_stops_the_stages_and_keeps_the_samples(sim, scale_run):
+    del scale_run  # lambda, which a classical run needs
     from xyt_testing.ros import wait_future, wait_result
 
     client = sim.client.clients["classical"]

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import xyt_calibration
 from xyt_core.calibration_store import (
     Calibration,
@@ -21,6 +22,8 @@ from xyt_core.kinematics import (
 from xyt_core.urdf import (
     calibration_urdf,
 )
+
+pytestmark = pytest.mark.ros
 
 
 def _classical(gamma: float, length: float, tau: float) -> Calibration:

@@ -124,6 +124,7 @@ def test_not_identifiable_is_shown_as_warning(tmp_path, capsys):
     assert "identifiability: WARNING: " in out and "Theta spans only" in out
 
 
+@pytest.mark.ros
 def test_runs_as_a_program(files):
     # the source tree of this package and the ROS-free ones below it: no ROS needed
     src = [PKG, PKG.parent / "xyt_core"]

@@ -10,7 +10,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from xyt_testing.wait import wait_for
+
+pytestmark = pytest.mark.ros
 
 STARTER = """
 import sys, time

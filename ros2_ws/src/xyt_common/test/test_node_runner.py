@@ -8,6 +8,7 @@ import pytest
 from xyt_common.node_runner import PARENT_ENV, watch_parent
 
 
+@pytest.mark.ros
 def test_the_callback_runs_once_the_named_process_is_gone():
     starter = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
     fired = threading.Event()

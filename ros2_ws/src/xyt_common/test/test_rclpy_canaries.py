@@ -25,6 +25,8 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 TIMEOUT = 30.0  # [s] for anything DDS has to deliver on a loaded 2-core machine
 FIXED_WAIT = 10.0  # [s] how long the forced ordering waits before concluding "fixed"
 

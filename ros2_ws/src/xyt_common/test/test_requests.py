@@ -16,6 +16,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 from xyt_common import requests  # noqa: E402
 from xyt_common.rclpy_fixes import keep_spinning  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 
 @pytest.fixture
 def graph():

@@ -294,6 +294,7 @@ def test_bad_input_is_refused_with_its_name(kin, cam, limits, message):
 # -- self_calib export-urdf -------------------------------------------------------------------
 
 
+@pytest.mark.ros
 def test_urdfdom_parses_the_shipped_urdf():
     """urdfdom is the parser of robot_state_publisher (Debian: liburdfdom-tools)."""
     import shutil

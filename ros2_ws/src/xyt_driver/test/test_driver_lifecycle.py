@@ -22,6 +22,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 from test_driver_node import Driver, driver_on_emulators  # noqa: E402
 from xyt_testing.ros import wait_for  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 # the transitions that lead from each state towards each other one
 PATH = {
     ("unconfigured", "inactive"): "configure",

@@ -27,6 +27,8 @@ from xyt_testing.ros import NodeProcess, RosHarness, wait_for, wait_future  # no
 
 from conftest import fresh_link_dir  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 VELOCITY = 1.5e-3  # [m/s] the emulated M-111.1DG's maximum
 COMMAND_TIMEOUT = 1.0  # [s] generous: a reply must not time out on a loaded CI machine
 

@@ -16,6 +16,8 @@ from xyt_driver.pi_gcs import GcsConnection, GcsDevice
 
 from conftest import TIMEOUT, fresh_link_dir
 
+pytestmark = pytest.mark.ros
+
 PACKAGE_ROOT = os.path.dirname(os.path.dirname(xyt_driver.__file__))
 
 

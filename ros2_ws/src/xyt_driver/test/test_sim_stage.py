@@ -23,6 +23,8 @@ from xyt_interfaces.action import MoveJoints, Reference  # noqa: E402
 from xyt_interfaces.srv import GetControllerInfo  # noqa: E402
 from xyt_testing.ros import NodeProcess, RosHarness, wait_for  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 TRUE = KinematicParameters(gamma=-0.01, length=90e-6, tau=4.0)
 SCALE = 10.0
 

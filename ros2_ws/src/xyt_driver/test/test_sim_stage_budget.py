@@ -24,6 +24,8 @@ from xyt_sim.errors import axis_error_motion, realise, rotary_error_motion  # no
 from xyt_sim.thermal import temperature  # noqa: E402
 from xyt_testing.ros import NodeProcess, RosHarness, wait_for  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 SEED = 2
 ERRORS_QOS = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL

@@ -10,6 +10,8 @@ from interface_suite import *  # noqa: E402, F403 - the shared interface tests
 from interface_suite import Backend, latest  # noqa: E402
 from xyt_testing.ros import NodeProcess, RosHarness  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 
 @pytest.fixture(scope="module")
 def backend():

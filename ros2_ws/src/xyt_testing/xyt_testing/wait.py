@@ -9,8 +9,13 @@ from typing import Any
 DEFAULT_TIMEOUT = 30.0  # [s] generous: tests share a loaded two-core machine
 
 
-class WaitTimeout(AssertionError):
-    """A test wait ran out of time."""
+class WaitTimeout(TimeoutError):
+    """A test wait ran out of time.
+
+    Not an AssertionError: a test's `except AssertionError` (around a check it expects to
+    fail) must not swallow a wait that ran out of time, nor a wait's caller mistake a
+    timeout for a failed check. Catch `WaitTimeout` itself where a timeout is expected.
+    """
 
 
 def wait_for(predicate: Callable[[], Any], timeout: float = DEFAULT_TIMEOUT, what: str = "") -> Any:

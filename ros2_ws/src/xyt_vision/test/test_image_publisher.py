@@ -14,6 +14,8 @@ from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
 from xyt_vision.image_convert import image_to_array  # noqa: E402
 from xyt_vision.render import MicroscopeRenderer  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 
 

@@ -18,9 +18,11 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from xyt_core.kinematics import PAPER_CAMERA, image_to_robot, robot_to_image  # noqa: E402
-from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
+from xyt_testing.ros import NodeProcess, WaitTimeout, wait_for  # noqa: E402
 from xyt_vision.centroid import find_sphere  # noqa: E402
 from xyt_vision.image_convert import image_to_array  # noqa: E402
+
+pytestmark = pytest.mark.ros
 
 TIP_TOPIC = "/xyt/sim/ground_truth/tool_tip"
 STEP_NS = 10_000_000  # the test's simulated clock advances 10 ms per tick
@@ -218,7 +220,7 @@ def test_second_particle_and_dust_parameters_reach_the_image(ros):
         def got():
             try:
                 return frame()
-            except AssertionError:
+            except WaitTimeout:
                 return None
 
         f = wait_for(got, 60, "a frame of the tool tip")

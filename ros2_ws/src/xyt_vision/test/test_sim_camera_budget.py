@@ -15,9 +15,11 @@ from xyt_core.kinematics import PAPER_CAMERA, image_to_robot, robot_to_image  # 
 from xyt_sim.budget import load_budget  # noqa: E402
 from xyt_sim.errors import realise  # noqa: E402
 from xyt_sim.optics import Camera, image_point, renderer_arguments  # noqa: E402
-from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
+from xyt_testing.ros import NodeProcess, WaitTimeout, wait_for  # noqa: E402
 from xyt_vision.centroid import find_sphere  # noqa: E402
 from xyt_vision.image_convert import image_to_array  # noqa: E402
+
+pytestmark = pytest.mark.ros
 
 TIP_TOPIC = "/xyt/sim/ground_truth/tool_tip"
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -42,7 +44,7 @@ def _frame_of(ros, tip_xy, stamp_sec):
             return ros.wait_for_message(
                 Image, "/camera/image_raw", lambda m: m.header.stamp.sec == stamp_sec, 2.0, RELIABLE
             )
-        except AssertionError:
+        except WaitTimeout:
             return None
 
     f = wait_for(got, 60, "a frame of the tool tip")

@@ -27,6 +27,8 @@ from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
 from xyt_vision.image_convert import array_to_image_fields  # noqa: E402
 from xyt_vision.render import MicroscopeRenderer  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 TOL_PX = 0.03
 
 
