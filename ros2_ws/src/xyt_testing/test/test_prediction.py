@@ -13,7 +13,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_procedures import CAMERA, TRUE, FakeRig
 from xyt_core.calibration_store import Calibration, CalibrationStore
 from xyt_core.dataset import read_dataset
 from xyt_core.kinematics import (
@@ -35,6 +34,7 @@ from xyt_core.uncertainty import (
     tool_tip_covariance,
     with_scale_uncertainty,
 )
+from xyt_testing.rigs import CAMERA, TRUE, FakeRig
 
 RUNNER = IdentificationRunner()
 COV3 = np.diag([1e-4, 2e-8, 1e-3]) ** 2

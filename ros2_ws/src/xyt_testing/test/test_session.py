@@ -1,12 +1,10 @@
-"""CalibrationSession and its runs against the synthetic rig of test_procedures (no ROS)."""
+"""CalibrationSession and its runs against the synthetic rig (`xyt_testing.rigs`, no ROS)."""
 
 import math
 import threading
 
 import numpy as np
 import pytest
-from test_procedures import CAMERA, TRUE, FakeRig
-from xyt_core.bench_time import BenchTiming
 from xyt_core.calibration_store import Calibration, CalibrationStore, read_calibration
 from xyt_core.dataset import read_dataset
 from xyt_core.procedures import Cancelled, MoveFailed
@@ -30,6 +28,7 @@ from xyt_core.session_runs import (
     run_validate,
     target_sigma_pairs,
 )
+from xyt_testing.rigs import CAMERA, TRUE, BenchClockedRig, FakeRig
 
 RUNNER = IdentificationRunner()
 
@@ -228,32 +227,6 @@ def test_notes_read_only_finite_values():
 # -- designed runs, the one-step servo, bench time -------------------------------------------
 
 
-class ClockedRig(FakeRig):
-    """FakeRig on a bench clock (BenchTiming's seconds per move and frame), with
-    `bench_span_s()` from the first move to the last frame, as RosRig keeps it."""
-
-    def __init__(self, **kw):
-        super().__init__(**kw)
-        self.timing = BenchTiming()
-        self.t = 0.0
-        self.first_move = self.last_frame = None
-
-    def move(self, x, y, theta):
-        before = self.reading()
-        joints = super().move(x, y, theta)
-        self.first_move = self.t if self.first_move is None else self.first_move
-        self.t += self.timing.move_s(before, (x, y, theta))
-        return joints
-
-    def measure(self):
-        self.t += self.timing.frame_period_s
-        self.last_frame = self.t
-        return super().measure()
-
-    def bench_span_s(self):
-        return self.last_frame - self.first_move
-
-
 def with_prior(state):
     """An active calibration a little off the truth, with the image relation: the prior."""
     state.activate(Calibration(
@@ -266,7 +239,7 @@ def with_prior(state):
 def test_designed_self_run_uses_the_one_step_servo_and_recovers_the_truth(bench):
     state, session, _ = bench
     with_prior(state)
-    rig, events = ClockedRig(seed=3), []
+    rig, events = BenchClockedRig(seed=3), []
 
     def progress(e):
         events.append((e, rig.moves))
@@ -290,7 +263,7 @@ def test_designed_self_run_uses_the_one_step_servo_and_recovers_the_truth(bench)
 def test_unreachable_target_sigma_is_refused_before_any_motion(bench):
     state, session, _ = bench
     with_prior(state)
-    rig = ClockedRig()
+    rig = BenchClockedRig()
     s = session("self", rig)
     request = SelfRequest(design=DESIGN_OPTIMAL, target_sigma=(("length", 1e-12),))
     with pytest.raises(Refused, match="best achievable") as refused:
@@ -307,7 +280,7 @@ def test_a_sigma_the_camera_rate_excludes_is_refused_as_such(bench):
     state, session, _ = bench
     with_prior(state)
     preset = paper_classical_design(KinematicParameters(TRUE.gamma, TRUE.length, TRUE.tau), CAMERA)
-    rig = ClockedRig()
+    rig = BenchClockedRig()
     request = ClassicalRequest(
         design=DESIGN_OPTIMAL, max_bench_s=60.0, target_sigma=tuple(preset.sigma.items())
     )
@@ -337,7 +310,7 @@ def test_design_requests_that_cannot_run_are_refused(bench):
 def test_designed_classical_run_within_a_bench_time_budget(bench):
     state, session, _ = bench
     with_prior(state)
-    rig = ClockedRig(seed=4)
+    rig = BenchClockedRig(seed=4)
     out = session("classical", rig).run(
         run_classical, ClassicalRequest(design=DESIGN_OPTIMAL, max_bench_s=15.0, seed=1)
     )

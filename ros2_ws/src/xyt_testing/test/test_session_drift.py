@@ -1,4 +1,4 @@
-"""Re-anchoring a calibration on the synthetic rig of test_procedures after a known drift,
+"""Re-anchoring a calibration on the synthetic rig (`xyt_testing.rigs`) after a known drift,
 the drift model stored with the calibration and applied (no ROS)."""
 
 import math
@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_procedures import CAMERA, TRUE, FakeRig
 from xyt_core.calibration_store import Calibration, CalibrationStore, read_calibration
 from xyt_core.dataset import read_dataset
 from xyt_core.drift import DriftModel, DriftObservation
@@ -26,6 +25,7 @@ from xyt_core.session_runs import (
     run_classical,
     run_validate,
 )
+from xyt_testing.rigs import CAMERA, TRUE, FakeRig
 
 RUNNER = IdentificationRunner()
 T_REF = 293.15

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_procedures import CAMERA, CENTRE, TRUE, FakeRig
 from xyt_core.dataset import DatasetWriter, read_dataset
 from xyt_core.identification import identify_self_calibration
 from xyt_core.procedures import (
@@ -16,6 +15,7 @@ from xyt_core.procedures import (
 from xyt_core.resume import ResumeError, plan_classical_resume, plan_self_resume
 from xyt_core.sequences import self_calibration_poses
 from xyt_core.servo import image_jacobian, jacobian_to_text, servoed_joints
+from xyt_testing.rigs import CAMERA, CENTRE, TRUE, FakeRig
 
 START = (300e-6, 210e-6)
 JAC = image_jacobian(CAMERA.scale, CAMERA.zeta)

@@ -6,18 +6,12 @@ import numpy as np
 import pytest
 from xyt_core.identification import identify_classical, identify_self_calibration
 from xyt_core.kinematics import (
-    PAPER_CAMERA,
-    PAPER_SELF_CALIBRATION,
     CameraParameters,
     JointLimits,
     KinematicParameters,
-    robot_to_image,
-    tool_tip_position,
 )
 from xyt_core.procedures import (
     Cancelled,
-    CentroidSample,
-    Joints,
     MoveFailed,
     ProcedureError,
     Recorder,
@@ -41,65 +35,7 @@ from xyt_core.sequences import (
     self_calibration_poses,
 )
 from xyt_core.servo import image_jacobian, jacobian_to_text, servoed_joints
-
-TRUE = PAPER_SELF_CALIBRATION  # the simulated truth of these tests: the paper's figures
-CAMERA = PAPER_CAMERA
-CENTRE = (511.5, 383.5)
-RADIUS_PX = 107.0
-
-
-class FakeRig:
-    """Stages that reach their target within `position_sigma`, a camera with centroid noise."""
-
-    def __init__(
-        self, seed=0, position_sigma=0.05e-6, centroid_sigma=0.05, start=(0, 0, 0), backlash=0.0
-    ):
-        self.rng = np.random.default_rng(seed)
-        self.q = np.array(start, dtype=float)  # true platform
-        self.backlash = backlash
-        self.direction = np.ones(2)
-        self.position_sigma = position_sigma
-        self.centroid_sigma = centroid_sigma
-        self.moves = 0
-        self.frames = 0
-        self.cancel_after = None
-        self.abort_move = None
-        self.vision_dead = False
-
-    def move(self, x, y, theta):
-        if self.abort_move is not None and self.moves == self.abort_move:
-            raise MoveFailed("driver aborted the move: axis x stuck")
-        self.moves += 1
-        noise = self.rng.normal(0, self.position_sigma, 2)
-        target = np.array([x, y])
-        reading = self.reading()[:2]
-        moved = target != reading
-        self.direction[moved] = np.sign(target - reading)[moved]
-        # The loop drives the encoder to the target; the platform lags by half the backlash.
-        platform = target - 0.5 * self.backlash * self.direction + noise
-        self.q = np.array([platform[0], platform[1], theta])
-        return Joints(*self.reading())
-
-    def reading(self):
-        r = self.q.copy()
-        r[:2] += 0.5 * self.backlash * self.direction
-        return r
-
-    def measure(self):
-        if self.vision_dead:
-            from xyt_core.procedures import VisionTimeout
-
-            raise VisionTimeout("no centroid within 2.0 s after the move")
-        self.frames += 1
-        w = robot_to_image(tool_tip_position(*self.q, TRUE), CAMERA)
-        w = w + self.rng.normal(0, self.centroid_sigma, 2)
-        inside = RADIUS_PX < w[0] < 1023 - RADIUS_PX and RADIUS_PX < w[1] < 767 - RADIUS_PX
-        sample = CentroidSample(inside, float(w[0]), float(w[1]), float(self.frames),
-                                "" if inside else "touches border")  # fmt: skip
-        return sample, Joints(*self.reading())
-
-    def cancelled(self):
-        return self.cancel_after is not None and self.moves >= self.cancel_after
+from xyt_testing.rigs import CAMERA, CENTRE, TRUE, FakeRig
 
 
 def recorder(sequence="test"):

@@ -1,32 +1,24 @@
 """Pipelined collection against a fake rig on a simulated clock: no idle waits, the next
 move goes out while the last frame's centroid is found.
 
-`ClockedRig` keeps a clock: a move takes its travel, settling and the driver's round
-trip; the camera takes a frame every `FRAME` s, showing where the stage is at that
-instant (moving or not), and its centroid arrives `VISION` s later. Its `capture`
-returns once a frame stamped after the settle is taken, `resolve` waits for that
-frame's centroid. Noise is keyed by the move's target and how often it was visited, so
-the sequential and the pipelined path see the same data whatever the timing.
+`xyt_testing.rigs.ClockedRig` keeps a clock: a move takes its travel, settling and the
+driver's round trip; the camera takes a frame every `FRAME` s, its centroid arrives
+`VISION` s later (the module says more). Here beside the rig, not in xyt_core's tests:
+a package's tests use only packages below it, and xyt_testing is above xyt_core.
 """
 
 import math
-import zlib
 
 import numpy as np
 import pytest
 from xyt_core.identification import identify_classical
 from xyt_core.kinematics import (
-    PAPER_CAMERA,
-    PAPER_SELF_CALIBRATION,
     CameraParameters,
     KinematicParameters,
     robot_to_image,
     tool_tip_position,
 )
 from xyt_core.procedures import (
-    CentroidSample,
-    Joints,
-    PendingSample,
     Recorder,
     SphereLost,
     UnidirectionalRig,
@@ -36,108 +28,14 @@ from xyt_core.procedures import (
 )
 from xyt_core.sequences import classical_poses, self_calibration_poses
 from xyt_core.servo import PosePredictor, ServoConfig
-
-TRUE = PAPER_SELF_CALIBRATION  # the simulated truth of these tests: the paper's figures
-CAMERA = PAPER_CAMERA
-CENTRE = (511.5, 383.5)
-FRAME = 1 / 7.5  # [s] camera period
-VISION = 0.06  # [s] frame stamp -> centroid arrival
-INFO = 0.002  # [s] frame stamp -> "frame taken" (CameraInfo) arrival
-ROUND_TRIP = 0.02  # [s] goal -> motion start, settle -> result
-SETTLE = 0.05  # [s]
-SPEED = 1e-3  # [m/s]
-NS = 1_000_000_000
-
-
-class ClockedRig:
-    """Stages, camera and vision node on one simulated clock (`t`, s); see the module."""
-
-    def __init__(self, capture=True, position_sigma=0.05e-6, centroid_sigma=0.05):
-        self.t = 0.0
-        self.q = np.zeros(3)  # true platform where the last move ended
-        self.path = [(-math.inf, 0.0, self.q.copy(), self.q.copy())]  # t0, t1, from, to
-        self.settled = 0.0
-        self.position_sigma = position_sigma
-        self.centroid_sigma = centroid_sigma
-        self.visits: dict[tuple, int] = {}
-        self.noise_key: tuple = ()
-        self.events: list[tuple[str, float, object]] = []  # (what, time, detail)
-        self.bad_frames: set[int] = set()  # frame numbers whose centroid is not found
-        self.frame_keys: dict[int, tuple] = {}  # frame -> noise key of the pose it shows
-        self.last_frame = -1
-        if not capture:
-            self.capture = None  # a rig without pipelining: today's path
-            self.resolve = None
-
-    def cancelled(self):
-        return False
-
-    def _rng(self, *extra):
-        return np.random.default_rng(zlib.crc32(repr((self.noise_key, extra)).encode()))
-
-    def move(self, x, y, theta):
-        key = (round(x * 1e12), round(y * 1e12), round(theta * 1e9))
-        visit = self.visits.get(key, 0)
-        self.visits[key] = visit + 1
-        self.noise_key = (key, visit)
-        error = self._rng("q").normal(0, self.position_sigma, 2)
-        target = np.array([x, y, theta]) + np.r_[error, 0.0]
-        start = self.t + ROUND_TRIP
-        travel = max(np.max(np.abs(target[:2] - self.q[:2])) / SPEED, abs(target[2] - self.q[2]))
-        self.path.append((start, start + travel, self.q.copy(), target.copy()))
-        self.events.append(("move", self.t, (x, y, theta)))
-        self.q = target
-        self.settled = start + travel + SETTLE
-        self.t = self.settled + ROUND_TRIP
-        return Joints(x, y, theta)
-
-    def platform_at(self, t):
-        """True platform (x, y, theta) at time t and whether it is moving then."""
-        for t0, t1, a, b in reversed(self.path):
-            if t >= t0:
-                if t >= t1:
-                    return b, t < t1 + SETTLE
-                return a + (b - a) * (t - t0) / (t1 - t0), True
-        raise AssertionError(t)
-
-    def _next_frame(self, after):
-        """The first frame stamped after `after` and after the last one used."""
-        frame = max(math.floor(after / FRAME) + 1, self.last_frame + 1)
-        self.last_frame = frame
-        self.frame_keys[frame] = self.noise_key
-        return frame
-
-    def _centroid(self, frame):
-        stamp = frame * FRAME
-        q, _moving = self.platform_at(stamp)
-        w = robot_to_image(tool_tip_position(*q, TRUE), CAMERA)
-        rng = np.random.default_rng(zlib.crc32(repr((self.frame_keys[frame], "w")).encode()))
-        w = w + rng.normal(0, self.centroid_sigma, 2)
-        found = frame not in self.bad_frames and 0 < w[0] < 1023 and 0 < w[1] < 767
-        return CentroidSample(found, float(w[0]), float(w[1]), stamp, "" if found else "dropped")
-
-    def measure(self):
-        frame = self._next_frame(self.settled)
-        self.t = max(self.t, frame * FRAME + VISION)
-        self.events.append(("centroid", self.t, frame))
-        return self._centroid(frame), Joints(*self.commanded())
-
-    def commanded(self):
-        (_, _, (x, y, theta)) = next(e for e in reversed(self.events) if e[0] == "move")
-        return x, y, theta
-
-    def capture(self):
-        frame = self._next_frame(self.settled)
-        self.t = max(self.t, frame * FRAME + INFO)
-        self.events.append(("frame", self.t, frame))
-        return PendingSample((round(frame * FRAME * NS),), Joints(*self.commanded()))
-
-    def resolve(self, pending):
-        (stamp_ns,) = pending.stamps_ns
-        frame = round(stamp_ns / NS / FRAME)
-        self.t = max(self.t, frame * FRAME + VISION)
-        self.events.append(("centroid", self.t, frame))
-        return self._centroid(frame), pending.joints
+from xyt_testing.rigs import (
+    CAMERA,
+    CENTRE,
+    FRAME,
+    TRUE,
+    VISION,
+    ClockedRig,
+)
 
 
 def rows_of(rig_wrapped, poses):
