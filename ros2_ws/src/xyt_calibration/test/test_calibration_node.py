@@ -72,7 +72,9 @@ from xyt_interfaces.srv import (  # noqa: E402
 )
 from xyt_testing.ros import RosHarness, wait_for  # noqa: E402
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+# A test run alone sets up the calibrations it builds on in its own set-up (scale, self,
+# classical, both validations: 7 min on a loaded machine): beyond the suite's 300 s per test.
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(1800)]
 
 TIME_SCALE = 4.0
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
