@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import xyt_calibration
 from xyt_core.model.kinematics import JointLimits
 from xyt_core.model.paper import PAPER_CAMERA
@@ -15,6 +16,8 @@ from xyt_core.model.urdf import (
 )
 from xyt_core.records.calibration import Calibration, read_calibration, write_calibration
 from xyt_core.records.store import CalibrationStore
+
+pytestmark = pytest.mark.ros
 
 
 def _classical(gamma: float, length: float, tau: float) -> Calibration:

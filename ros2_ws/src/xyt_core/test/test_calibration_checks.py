@@ -1,4 +1,4 @@
-"""Only physical calibrations: every value checked, files read safely."""
+"""Only physical calibrations are loaded: every value checked, files read safely."""
 
 import math
 import os
@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import yaml
 from xyt_core.records.calibration import (
-    MAX_FILE_BYTES,
     Calibration,
     CalibrationFileError,
     read_calibration,
     write_calibration,
 )
 from xyt_core.records.calibration_checks import CalibrationError
+from xyt_core.records.dataset import MAX_FILE_BYTES
 from xyt_core.records.text import MESSAGE_LIMIT, bounded
 
 
@@ -74,7 +74,7 @@ def test_classical_needs_every_parameter():
 
 
 def test_negative_scale_from_an_identification_is_refused():
-    from xyt_core.identification.solver import identify_self_calibration
+    from xyt_core.identification import identify_self_calibration
     from xyt_core.protocol.synthetic import self_calibration_dataset
 
     d = self_calibration_dataset(seed=2)

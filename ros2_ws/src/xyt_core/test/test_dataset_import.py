@@ -1,4 +1,4 @@
-"""Dataset import format and reader limits (a dataset is untrusted input)."""
+"""Dataset import format and reader limits (a hostile file is refused, not read whole)."""
 
 import os
 

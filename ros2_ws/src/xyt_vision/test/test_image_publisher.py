@@ -14,6 +14,8 @@ from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
 from xyt_vision.image_convert import image_to_array  # noqa: E402
 from xyt_vision.render import MicroscopeRenderer  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -44,7 +46,8 @@ def test_folder_is_published_in_name_order_then_the_node_exits(ros, tmp_path):
             assert np.array_equal(_array(msg), img)
         stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got]
         assert stamps == sorted(stamps) and stamps[0] > 0
-        # each image's camera_info carries its header (issue 13: "this frame was taken");
+        # each image's camera_info carries its header ("this frame was taken": a pipelined
+        # collection moves on once it arrives);
         # the info subscription may match after the first frames went out
         wait_for(lambda: len(infos) >= 1, 30, "a camera_info")
         for info in infos:

@@ -13,7 +13,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_procedures import CAMERA, TRUE, FakeRig
 from xyt_core.model.kinematics import (
     CameraParameters,
     JointLimits,
@@ -37,6 +36,7 @@ from xyt_core.protocol.state import CalibrationState
 from xyt_core.records.calibration import Calibration
 from xyt_core.records.dataset import read_dataset
 from xyt_core.records.store import CalibrationStore
+from xyt_testing.rigs import CAMERA, TRUE, FakeRig
 
 RUNNER = IdentificationRunner()
 COV3 = np.diag([1e-4, 2e-8, 1e-3]) ** 2

@@ -1,4 +1,4 @@
-"""Re-anchoring a calibration on the synthetic rig of test_procedures after a known drift,
+"""Re-anchoring a calibration on the synthetic rig (`xyt_testing.rigs`) after a known drift,
 the drift model stored with the calibration and applied (no ROS)."""
 
 import math
@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_procedures import CAMERA, TRUE, FakeRig
 from xyt_core.model.kinematics import (
     CameraParameters,
     KinematicParameters,
@@ -24,6 +23,7 @@ from xyt_core.protocol.state import CalibrationState, Refused
 from xyt_core.records.calibration import Calibration, read_calibration
 from xyt_core.records.dataset import read_dataset
 from xyt_core.records.store import CalibrationStore
+from xyt_testing.rigs import CAMERA, TRUE, FakeRig
 
 RUNNER = IdentificationRunner()
 T_REF = 293.15

@@ -1,17 +1,17 @@
-"""Resuming an interrupted self-calibration from its dataset (xyt_core.protocol.resume)."""
+"""Resuming an interrupted self-calibration from its dataset (xyt_core.resume)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_procedures import CAMERA, CENTRE, TRUE, FakeRig
-from xyt_core.identification.solver import identify_self_calibration
+from xyt_core.identification import identify_self_calibration
 from xyt_core.protocol.resume import ResumeError, plan_classical_resume, plan_self_resume
 from xyt_core.protocol.rig import MoveFailed, Recorder, UnidirectionalRig
 from xyt_core.protocol.self_collection import collect_self_calibration
 from xyt_core.protocol.sequences import self_calibration_poses
 from xyt_core.protocol.servo import image_jacobian, jacobian_to_text, servoed_joints
 from xyt_core.records.dataset import DatasetWriter, read_dataset
+from xyt_testing.rigs import CAMERA, CENTRE, TRUE, FakeRig
 
 START = (300e-6, 210e-6)
 JAC = image_jacobian(CAMERA.scale, CAMERA.zeta)
@@ -111,7 +111,7 @@ def test_a_dataset_for_another_target_or_sequence_is_refused(tmp_path):
     assert fresh.collected == 0 and fresh.remaining == (0, 1) and fresh.start is None
 
 
-# -- a run resumed on a session (xyt_core.protocol.run_*), and what is refused -----------
+# -- a run resumed on a session (session_runs), and what is refused --------------------------
 
 
 @pytest.fixture
