@@ -21,3 +21,17 @@ python3-mcap-pip:
   ubuntu:
     pip:
       packages: [mcap]
+python3-harvesters-pip:
+  debian:
+    pip:
+      packages: [harvesters]
+  ubuntu:
+    pip:
+      packages: [harvesters]
+python3-genicam-pip:
+  debian:
+    pip:
+      packages: [genicam]
+  ubuntu:
+    pip:
+      packages: [genicam]

@@ -51,6 +51,8 @@ PYTHON_KEYS = {
     "pytest": "python3-pytest",
     "hypothesis": "python3-hypothesis",
     "yourdfpy": "python3-yourdfpy-pip",
+    "harvesters": "python3-harvesters-pip",
+    "genicam": "python3-genicam-pip",
     "xacro": "xacro",
 }
 

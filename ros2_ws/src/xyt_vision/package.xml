@@ -18,6 +18,8 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-harvesters-pip</exec_depend>
+  <exec_depend>python3-genicam-pip</exec_depend>
 
   <test_depend>xyt_testing</test_depend>
   <test_depend>rosgraph_msgs</test_depend>
