@@ -28,6 +28,7 @@ setup(
             "vision_node = xyt_vision.vision_node:main",
             "sim_camera = xyt_vision.sim_camera:main",
             "image_publisher = xyt_vision.image_publisher:main",
+            "camera_node = xyt_vision.camera_node:main",
         ],
     },
 )
