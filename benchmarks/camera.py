@@ -64,7 +64,6 @@ def genicam_latency_ms(seconds: float) -> dict[str, float]:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from xyt_common.ros_domain import claim_domain_id
-
     from xyt_vision.camera_node import CameraNode
 
     claim_domain_id()

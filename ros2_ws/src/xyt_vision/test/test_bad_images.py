@@ -1,4 +1,4 @@
-"""A corpus of malformed images to vision_node over DDS (issue 14).
+"""Malformed images to vision_node over DDS: a corrupt or hostile publisher must not stop it.
 
 Wrong and giant encodings, steps and sizes that do not match the data, sides
 beyond any camera, truncated and oversized data: each frame must come back as a

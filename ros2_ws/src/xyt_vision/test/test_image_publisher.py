@@ -44,7 +44,7 @@ def test_folder_is_published_in_name_order_then_the_node_exits(ros, tmp_path):
             assert np.array_equal(_array(msg), img)
         stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got]
         assert stamps == sorted(stamps) and stamps[0] > 0
-        # each image's camera_info carries its header (issue 13: "this frame was taken");
+        # each image's camera_info carries its header ("this frame was taken");
         # the info subscription may match after the first frames went out
         wait_for(lambda: len(infos) >= 1, 30, "a camera_info")
         for info in infos:

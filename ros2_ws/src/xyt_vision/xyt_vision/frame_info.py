@@ -3,7 +3,8 @@
 sim_camera and image_publisher publish, after each image, a sensor_msgs/CameraInfo with
 the image's header, width and height (no intrinsics: the calibration is xyt's own). A
 client that only needs to know that a frame stamped after some instant exists (the
-calibration node's pipelined rig, issue 13) subscribes to it instead of to the images.
+calibration node's pipelined rig, which moves on once the frame is taken) subscribes to
+it instead of to the images.
 A real camera driver (e.g. camera_ros, usb_cam) publishes the same topic with each image.
 """
 

@@ -1,4 +1,4 @@
-"""Frame sources for replaying recorded microscope images (issue 5 part 5). No ROS import.
+"""Frame sources for replaying recorded microscope images (a session, offline). No ROS.
 
 ``FolderSource`` yields the images of a folder in name order (png, tif/tiff, jpg/jpeg,
 bmp; read with ``cv2.imread(..., IMREAD_UNCHANGED)``); ``VideoSource`` yields the frames
