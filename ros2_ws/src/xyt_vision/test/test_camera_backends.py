@@ -127,6 +127,11 @@ def test_genicam_features_set_read_back_and_refused_by_name():
         with pytest.raises(ParameterRefused, match="PixelFormat takes one of RGBa8, Mono8"):
             b.set_parameter("pixel_format", "Mono12")
         assert b.grab(5.0).image.shape == (240, 320)  # the stream went on
+        b.set_aoi(Aoi(0, 0, 200, 100))  # the four at once, the stream restarted
+        assert b.grab(5.0).image.shape == (100, 200)
+        with pytest.raises(ParameterRefused, match="aoi_x .*no GenApi feature OffsetX"):
+            b.set_aoi(Aoi(16, 0, 200, 100))  # viky's AOI has no offsets
+        assert b.grab(5.0).image.shape == (100, 200)
     finally:
         b.close()
     for entry, words in (

@@ -29,15 +29,16 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 from xyt_common.node_runner import run_node
 
-from xyt_vision.camera_backend import CameraBackend, CameraFrame, ParameterRefused
+from xyt_vision.camera_backend import Aoi, CameraBackend, CameraFrame, ParameterRefused
 from xyt_vision.camera_stream import CameraStream
 from xyt_vision.exposure_stamps import ExposureStamp, StampMapper
-from xyt_vision.frame_info import CAMERA_INFO_QOS, CAMERA_INFO_TOPIC
+from xyt_vision.frame_info import CAMERA_INFO_QOS, CAMERA_INFO_TOPIC, frame_info
 from xyt_vision.image_convert import array_to_image_fields
 
 NODE_NAME = "camera_node"
 IMAGE_TOPIC = "/camera/image_raw"
 BACKENDS = ("genicam", "v4l2", "recorded", "sim")
+AOI_KEYS = ("aoi_x", "aoi_y", "aoi_width", "aoi_height")
 NODE_PARAMETERS: dict[str, tuple[Any, str]] = {
     "backend": ("genicam", "genicam | v4l2 | recorded | sim"),
     "frame_id": ("camera", "frame_id of the images and camera_info"),
@@ -83,13 +84,13 @@ def backend_specs(kind: str) -> dict:
     return dict(specs)
 
 
-def camera_info(image: Image, frame: CameraFrame) -> CameraInfo:
-    """The frame's CameraInfo: its header, size, the AOI in roi and the binning."""
-    info = CameraInfo(header=image.header, width=int(image.width), height=int(image.height))
-    info.binning_x, info.binning_y = (int(b) for b in frame.binning)
-    info.roi.x_offset, info.roi.y_offset = int(frame.aoi.x), int(frame.aoi.y)
-    info.roi.width, info.roi.height = int(frame.aoi.width), int(frame.aoi.height)
-    return info
+def frame_messages(frame: CameraFrame, stamp_ns: int, frame_id: str) -> tuple[Image, CameraInfo]:
+    """The Image of a frame, stamped, and its CameraInfo (same header, the AOI in roi)."""
+    msg = Image(**array_to_image_fields(frame.image, frame.encoding))
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    msg.header.frame_id = frame_id
+    a = frame.aoi
+    return msg, frame_info(msg, (a.x, a.y, a.width, a.height), frame.binning)
 
 
 class CameraNode(Node):
@@ -138,14 +139,21 @@ class CameraNode(Node):
         self.stream.start()
 
     def _publish(self, frame: CameraFrame, stamp: ExposureStamp) -> None:
-        msg = Image(**array_to_image_fields(frame.image, frame.encoding))
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp.stamp_ns), 1_000_000_000)
-        msg.header.frame_id = self.frame_id
+        msg, info = frame_messages(frame, stamp.stamp_ns, self.frame_id)
         self.image_pub.publish(msg)
-        self.info_pub.publish(camera_info(msg, frame))
+        self.info_pub.publish(info)
         self.last = (frame, stamp)
 
     def _on_set(self, params: list) -> SetParametersResult:
+        aoi = {p.name: p.value for p in params if p.name in AOI_KEYS}
+        if len(aoi) > 1 and hasattr(self.backend, "set_aoi"):  # together: any order can fail
+            try:
+                merged = [aoi.get(k, self.backend.get_parameter(k)) for k in AOI_KEYS]
+                self.backend.set_aoi(Aoi(*(int(v) for v in merged)))
+            except (ParameterRefused, TypeError, ValueError) as exc:
+                self.get_logger().warning(str(exc))
+                return SetParametersResult(successful=False, reason=str(exc))
+            params = [p for p in params if p.name not in AOI_KEYS]
         for p in params:
             try:
                 if p.name == "frame_id":

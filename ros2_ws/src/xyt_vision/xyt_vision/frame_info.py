@@ -1,7 +1,9 @@
 """The cameras' per-frame ``/camera/camera_info``: "this frame was taken", without the image.
 
-sim_camera and image_publisher publish, after each image, a sensor_msgs/CameraInfo with
-the image's header, width and height (no intrinsics: the calibration is xyt's own). A
+The camera nodes publish, after each image, a sensor_msgs/CameraInfo with the image's
+header, width and height, its area of interest in ``roi`` and its binning (no
+intrinsics: the calibration is xyt's own). vision_node adds ``roi``'s offset to the
+centroid, so centroids stay in sensor pixels whatever AOI the camera reads. A
 client that only needs to know that a frame stamped after some instant exists (the
 calibration node's pipelined rig, which moves on once the frame is taken) subscribes to
 it instead of to the images.
@@ -18,6 +20,19 @@ CAMERA_INFO_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 """Small and reliable: compatible with best-effort and reliable readers."""
 
 
-def frame_info(image: Image) -> CameraInfo:
-    """The CameraInfo of an image: its header, width and height."""
-    return CameraInfo(header=image.header, width=int(image.width), height=int(image.height))
+def frame_info(
+    image: Image,
+    roi: tuple[int, int, int, int] | None = None,
+    binning: tuple[int, int] = (1, 1),
+) -> CameraInfo:
+    """The CameraInfo of an image: its header, width and height, and, for a frame read from
+    an area of interest, ``roi`` (x_offset, y_offset, width, height on the sensor [px], as
+    ROS camera drivers fill it: the image's pixel (0, 0) is the sensor's (x_offset,
+    y_offset)) and the binning (0 or 1 = none)."""
+    info = CameraInfo(header=image.header, width=int(image.width), height=int(image.height))
+    info.binning_x, info.binning_y = (int(b) for b in binning)
+    if roi is not None:
+        info.roi.x_offset, info.roi.y_offset, info.roi.width, info.roi.height = (
+            int(q) for q in roi
+        )
+    return info

@@ -514,6 +514,33 @@ class GenICamBackend:
                     self.start()
         return value
 
+    def set_aoi(self, aoi: Aoi) -> None:
+        """Set the AOI's four features at once: offsets to 0 first, then the size, then the
+        offsets (single writes in some order can be refused on the way); refused whole
+        (the old AOI written back); the stream restarts."""
+        with self._lock:
+            old = {k: self.settings[k] for k in AOI_FEATURES}
+            new = {"aoi_x": aoi.x, "aoi_y": aoi.y, "aoi_width": aoi.width, "aoi_height": aoi.height}
+            restart = self._streaming
+            if restart:
+                self.stop()
+            try:
+                self._write_aoi(new)
+                self.settings.update(new)
+            except ParameterRefused:
+                with contextlib.suppress(ParameterRefused):
+                    self._write_aoi(old)
+                raise
+            finally:
+                if restart:
+                    self.start()
+
+    def _write_aoi(self, values: Mapping[str, Any]) -> None:
+        for key in ("aoi_x", "aoi_y"):
+            self._apply(key, 0)
+        for key in ("aoi_width", "aoi_height", "aoi_x", "aoi_y"):
+            self._apply(key, values[key])
+
     def trigger_software(self) -> None:
         """Fire one software trigger (trigger: software)."""
         self._node("TriggerSoftware", "trigger").execute()

@@ -1,5 +1,14 @@
 """sim_camera: the simulated microscope camera, looking at the simulated tool tip.
 
+The camera node's contract over the simulator backend (``sim_backend.SimBackend``: the
+render, the area of interest, the frame rate a CCD would deliver for it), paced by a timer
+on the node's clock, so that under ``use_sim_time`` frames follow simulated time; the
+executor is single-threaded (docs/development.md, CPU: this node is on the graph's
+critical path). The AOI (``aoi_x``, ``aoi_y``, ``aoi_width``, ``aoi_height``), the
+``exposure_s`` and the ``readout_model`` (``stingray_f125``: frame rate against AOI
+height, ``readout``) may be changed while it runs, refused by name and value; every
+frame's ``/camera/camera_info`` carries its AOI in ``roi``.
+
 Subscribes to the simulated stage's true tool tip (``/xyt/sim/ground_truth/tool_tip``,
 geometry_msgs/PointStamped, robot frame, m), projects it into the image with the
 bench's own camera model (``xyt_sim.optics.image_point``: eq. 8 with the true
@@ -36,7 +45,7 @@ from typing import TypeVar
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -50,9 +59,9 @@ from xyt_sim.errors import realise
 from xyt_sim.optics import Camera, renderer_arguments
 from xyt_sim.optics import image_point as bench_image_point
 
+from xyt_vision.camera_backend import Aoi, ParameterRefused
+from xyt_vision.camera_node import frame_messages
 from xyt_vision.frame_info import CAMERA_INFO_QOS, CAMERA_INFO_TOPIC
-from xyt_vision.frame_info import frame_info as make_frame_info
-from xyt_vision.image_convert import array_to_image_fields
 from xyt_vision.render import (
     PAPER_SPHERE_DIAMETER_M,
     Dust,
@@ -60,6 +69,7 @@ from xyt_vision.render import (
     MicroscopeRenderer,
     Particle,
 )
+from xyt_vision.sim_backend import SIM_PARAMETERS, SimBackend
 
 NODE_NAME = "sim_camera"
 TOOL_TIP_TOPIC = "/xyt/sim/ground_truth/tool_tip"
@@ -101,6 +111,9 @@ PARAMETERS: dict[str, tuple[object, str]] = {
     "second_particle": ([], "[px] u, v of a second, static sphere in view; empty = none"),
     "seed": (0, "random seed of the noise"),
 }
+#: the camera settings a client may change while the camera runs (sim_backend's): the
+#: area of interest, the exposure, and the CCD readout model that makes the AOI pay
+CAMERA_SETTINGS = ("aoi_x", "aoi_y", "aoi_width", "aoi_height", "exposure_s", "readout_model")
 
 
 T = TypeVar("T")
@@ -225,6 +238,22 @@ class SimCamera(Node):
             )
         except ValueError as exc:
             raise ParameterError(str(exc)) from exc
+        for name in CAMERA_SETTINGS:
+            spec = SIM_PARAMETERS[name]
+            self.declare_parameter(
+                name, spec.default, ParameterDescriptor(description=spec.description)
+            )
+        self.backend = SimBackend(
+            self.renderer,
+            scene=self._scene,
+            settings={
+                "frame_rate": float(p["frame_rate"]),
+                **{name: self.get_parameter(name).value for name in CAMERA_SETTINGS},
+            },
+            clock=lambda: self.get_clock().now().nanoseconds,
+        )
+        self.backend.open()
+        self.backend.start()
         self.errors = realise(self.budget, int(p["budget_seed"]))
         self._needs_power_on = camera_drifts(self.budget)
         self.power_on_time_s: float | None = None
@@ -259,14 +288,48 @@ class SimCamera(Node):
             ERROR_TERMS_QOS,
             callback_group=MutuallyExclusiveCallbackGroup(),
         )
-        self.create_timer(
-            1.0 / float(p["frame_rate"]),
+        self._frame_group = MutuallyExclusiveCallbackGroup()
+        self._period_s = self.backend.frame_period_s
+        self._frame_timer = self.create_timer(
+            self._period_s,
             guard_subscription(self, "frame timer", self._on_frame),
-            callback_group=MutuallyExclusiveCallbackGroup(),
+            callback_group=self._frame_group,
         )
         self.create_timer(
             1.0, self._publish_diagnostics, callback_group=MutuallyExclusiveCallbackGroup()
         )
+        self.add_on_set_parameters_callback(self._on_set)
+
+    def _on_set(self, params: list) -> SetParametersResult:
+        """AOI, exposure and readout model go to the backend (refused by name and value);
+        a new frame period re-times the frames; everything else is read-only truth."""
+        aoi = {prm.name: prm.value for prm in params if prm.name.startswith("aoi_")}
+        try:
+            if aoi:  # the four together: a moved AOI may not fit with the old size
+                s = self.backend.settings
+                merged = {
+                    k: aoi.get(k, s[k]) for k in ("aoi_x", "aoi_y", "aoi_width", "aoi_height")
+                }
+                self.backend.set_aoi(Aoi(*(int(v) for v in merged.values())))
+            for prm in params:
+                if prm.name in CAMERA_SETTINGS and prm.name not in aoi:
+                    self.backend.set_parameter(prm.name, prm.value)
+        except (ParameterRefused, TypeError, ValueError) as exc:
+            self.get_logger().warning(str(exc))
+            return SetParametersResult(successful=False, reason=str(exc))
+        period = self.backend.frame_period_s
+        if abs(period - self._period_s) > 1e-9:
+            self._period_s = period
+            self._frame_timer.cancel()
+            self.destroy_timer(self._frame_timer)
+            self._frame_timer = self.create_timer(
+                period,
+                guard_subscription(self, "frame timer", self._on_frame),
+                callback_group=self._frame_group,
+            )
+        for warning in self.backend.warnings:
+            self.get_logger().warning(warning)
+        return SetParametersResult(successful=True)
 
     def _on_tip(self, msg: PointStamped) -> None:
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
@@ -301,27 +364,31 @@ class SimCamera(Node):
         w = bench_image_point(np.array([x, y]), self.camera, self.errors, t_s)
         return float(w[0]), float(w[1])
 
-    def _on_frame(self) -> None:
-        now_ns = self.get_clock().now().nanoseconds
+    def _scene(self, now_ns: int) -> tuple[float, float, int] | None:
+        """The backend's scene: where the sphere is at the exposure instant now_ns, and the
+        stamp of the tool-tip sample shown (the exposure), or None (nothing to show yet)."""
         with self._lock:
             tip = sample_at(self._tips, now_ns)
         if tip is None:
-            return
+            return None
         if self._needs_power_on and self.power_on_time_s is None:
-            return  # the camera drifts: wait for sim_stage's power-on time
-        stamp_s = tip.header.stamp.sec + tip.header.stamp.nanosec * 1e-9
-        u, v = self.image_point(tip.point.x, tip.point.y, stamp_s)
+            return None  # the camera drifts: wait for sim_stage's power-on time
+        stamp_ns = tip.header.stamp.sec * 1_000_000_000 + tip.header.stamp.nanosec
+        u, v = self.image_point(tip.point.x, tip.point.y, stamp_ns * 1e-9)
         if not (math.isfinite(u) and math.isfinite(v)):
             self.get_logger().warning(f"tool tip ({tip.point.x}, {tip.point.y}) is not finite")
+            return None
+        return u, v, stamp_ns
+
+    def _on_frame(self) -> None:
+        frame = self.backend.frame_at(self.get_clock().now().nanoseconds)
+        if frame is None:
             return
-        image = self.renderer.render(u, v)
-        msg = Image(**array_to_image_fields(image, self.encoding))
-        msg.header.stamp = tip.header.stamp
-        msg.header.frame_id = str(self.p["frame_id"])
+        msg, info = frame_messages(frame, int(frame.exposure_mid_ns), str(self.p["frame_id"]))
         self.image_pub.publish(msg)
-        self.info_pub.publish(make_frame_info(msg))
+        self.info_pub.publish(info)
         self.frames += 1
-        self._last_uv = (u, v)
+        self._last_uv = (frame.extra["u"], frame.extra["v"])
 
     def _publish_diagnostics(self) -> None:
         now = self.get_clock().now()
@@ -346,7 +413,8 @@ class SimCamera(Node):
         status.values = [
             KeyValue(key="frames_published", value=str(self.frames)),
             KeyValue(key="frame_rate_hz", value=f"{rate:.3f}"),
-            KeyValue(key="target_rate_hz", value=f"{float(self.p['frame_rate']):.3f}"),
+            KeyValue(key="target_rate_hz", value=f"{1.0 / self._period_s:.3f}"),
+            KeyValue(key="aoi", value=self.backend.status()["aoi"]),
             KeyValue(key="tool_tip_samples", value=str(self.samples)),
             KeyValue(key="last_u_px", value=f"{u:.3f}"),
             KeyValue(key="last_v_px", value=f"{v:.3f}"),

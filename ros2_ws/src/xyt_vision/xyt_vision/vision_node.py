@@ -8,6 +8,12 @@ no sphere, ...) gives ``found=false`` and the reason; values not measured are Na
 With the default sensor-data QoS (best effort) large images need a suitable DDS
 transport set-up (see config/fastdds_large_images.xml) or ``reliable:=true``.
 
+A camera that reads an area of interest says so in each frame's ``/camera/camera_info``
+(``roi``, same header): the centroid is then moved by the roi's offset, so that it is
+in the sensor's pixels whatever AOI was read (the ``roi`` parameter below is in the
+image's own pixels). A frame whose camera_info has not arrived waits for it up to
+``AOI_WAIT_S`` once the camera has sent any; without one the offset is 0.
+
 Frames wait in a bounded queue (``queue_size``) for a worker thread; when the worker
 falls behind, the oldest waiting frame is dropped. Drops, rates and processing time
 are reported on ``/diagnostics`` once per second of the node's clock (simulated time
@@ -33,7 +39,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CameraInfo, Image
 from xyt_common.guard import describe, guard_subscription
 from xyt_common.node_runner import parameter_help, run_node
 from xyt_core.errors import ParameterError, bounded
@@ -49,6 +55,8 @@ from xyt_vision.frame_queue import DropOldestQueue
 from xyt_vision.image_convert import ImageFormatError, image_to_array
 
 NODE_NAME = "vision_node"
+CAMERA_INFO_TOPIC = "/camera/camera_info"
+AOI_WAIT_S = 0.5  # [s, wall] longest wait for a frame's camera_info (its AOI offset)
 IMAGE_TOPIC = "/camera/image_raw"
 CENTROID_TOPIC = "/xyt/centroid"
 
@@ -189,13 +197,15 @@ def detect(msg: Image, settings: VisionSettings) -> SphereDetection:
         return SphereDetection.not_found(bounded(f"bad image: {exc}"))
 
 
-def to_message(msg: Image, d: SphereDetection) -> Centroid:
-    """The Centroid message of a detection, with the image's header."""
+def to_message(msg: Image, d: SphereDetection, offset: tuple[int, int] = (0, 0)) -> Centroid:
+    """The Centroid message of a detection, with the image's header; `offset` [px] is the
+    AOI's on the sensor (CameraInfo.roi), added so that the centroid is in sensor pixels."""
     out = Centroid()
     out.header = msg.header
     out.found = bool(d.found)
-    out.u, out.v = float(d.u), float(d.v)
-    out.u_binary, out.v_binary = float(d.u_binary), float(d.v_binary)
+    ox, oy = float(offset[0]), float(offset[1])
+    out.u, out.v = float(d.u) + ox, float(d.v) + oy
+    out.u_binary, out.v_binary = float(d.u_binary) + ox, float(d.v_binary) + oy
     out.radius = float(d.radius)
     out.circularity = float(d.circularity)
     out.contrast = float(d.contrast)
@@ -241,6 +251,15 @@ class VisionNode(Node):
             image_qos,
             callback_group=MutuallyExclusiveCallbackGroup(),
         )
+        self._offsets: dict[int, tuple[int, int]] = {}  # stamp [ns] -> AOI offset [px]
+        self._infos = threading.Condition()
+        self.create_subscription(
+            CameraInfo,
+            CAMERA_INFO_TOPIC,
+            guard_subscription(self, "camera_info", self._on_info),
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+            callback_group=MutuallyExclusiveCallbackGroup(),
+        )
         self.create_timer(
             1.0, self._publish_diagnostics, callback_group=MutuallyExclusiveCallbackGroup()
         )
@@ -265,6 +284,23 @@ class VisionNode(Node):
     def _on_image(self, msg: Image) -> None:
         self.queue.put(msg)
 
+    def _on_info(self, msg: CameraInfo) -> None:
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        with self._infos:
+            self._offsets[stamp] = (int(msg.roi.x_offset), int(msg.roi.y_offset))
+            while len(self._offsets) > 64:
+                del self._offsets[next(iter(self._offsets))]
+            self._infos.notify_all()
+
+    def _offset(self, msg: Image) -> tuple[int, int]:
+        """The AOI offset of this frame from its camera_info (waits up to AOI_WAIT_S)."""
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        with self._infos:
+            if not self._offsets:
+                return (0, 0)  # a camera without camera_info
+            self._infos.wait_for(lambda: stamp in self._offsets, AOI_WAIT_S)
+            return self._offsets.get(stamp, (0, 0))
+
     def _work(self) -> None:
         while not self.queue.closed:
             msg = self.queue.get(timeout=0.5)
@@ -276,7 +312,7 @@ class VisionNode(Node):
                 threading.Event().wait(settings.fault_processing_delay)
             try:
                 d = detect(msg, settings)
-                out = to_message(msg, d)
+                out = to_message(msg, d, self._offset(msg) if d.found else (0, 0))
             except Exception as exc:  # noqa: BLE001 - backstop: detect() never raises by design
                 self.get_logger().error(f"frame not processed: {describe(exc)}")
                 d = SphereDetection.not_found(f"bad image: {describe(exc)}")
