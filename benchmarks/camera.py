@@ -17,9 +17,10 @@
 - ``self_bench_s``: predicted bench seconds of the designed self-calibration (at the
   paper protocol's sigma; xyt_core.design with BenchTiming's frame period) when the camera
   runs at the paper's 7.5 frames/s, at the F-125 class CCD's readout limit for the
-  1024 x 768 image (37.40 frames/s) and for a 300 x 240 AOI around the fixed image point
-  (84.27 frames/s; readout.STINGRAY_F125): ``{"paper_7_5_hz": float, "full_frame": float,
-  "aoi": float, "aoi_fps": float, "full_frame_fps": float}``.
+  1024 x 768 image (37.40 frames/s) and for the 400 x 320 AOI around the fixed image
+  point (``aoi_request.aoi_for_target``, 70.8 frames/s; readout.STINGRAY_F125):
+  ``{"paper_7_5_hz": float, "full_frame": float, "aoi": float, "aoi_fps": float,
+  "full_frame_fps": float}``.
 
 ``--quick`` measures for shorter spans (the same code paths); the last line is the JSON.
 """
@@ -33,7 +34,7 @@ import threading
 import time
 
 import numpy as np
-from xyt_vision.camera_backend import aoi_around
+from xyt_vision.aoi_request import aoi_for_target
 from xyt_vision.camera_stream import CameraStream
 from xyt_vision.exposure_stamps import StampMapper
 from xyt_vision.genicam_backend import GenICamBackend
@@ -143,7 +144,10 @@ def self_bench_s() -> dict[str, float]:
 
     limits = JointLimits(-7.5e-3, 7.5e-3, -7.5e-3, 7.5e-3, -2 * math.pi, 2 * math.pi)
     full_fps = STINGRAY_F125.max_frame_rate(768)
-    aoi = aoi_around(512.0, 384.0, 150, 120, (1024, 768))
+    from xyt_core.synthetic import IMAGE_CENTRE_PX  # the self-calibration's fixed point
+
+    aoi = aoi_for_target(*IMAGE_CENTRE_PX, (1024, 768))
+    print(f"self-calibration AOI around {IMAGE_CENTRE_PX}: {aoi}")
     aoi_fps = STINGRAY_F125.max_frame_rate(aoi.height)
     out: dict[str, float] = {"full_frame_fps": full_fps, "aoi_fps": aoi_fps}
     preset = paper_self_calibration_design(PAPER_SELF_CALIBRATION, PAPER_CAMERA)
