@@ -407,6 +407,7 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="differential evolution seed (0)")
     s.add_argument("--no-apply", action="store_true", help="do not make the result active")
     s.add_argument("--resume", metavar="DATASET", help=RESUME_HELP)
+    s.add_argument("--camera-aoi", metavar="NODE", help=CAMERA_AOI_HELP)
     _design_arguments(s, "poses")
 
     c = sub.add_parser("scale", parents=[common], help="scale factor lambda (eq. 7)")
@@ -471,6 +472,35 @@ def parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     e.add_argument("-o", "--output", type=Path, metavar="FILE", help="output (default: stdout)")
     return top
+
+
+CAMERA_AOI_HELP = (
+    "ask camera node NODE (/sim_camera, /camera_node) for an AOI around --target during the "
+    "sequence (a CCD reads fewer rows faster: docs/camera.md), the full frame after"
+)
+
+
+def with_camera_aoi(node: Any, args: argparse.Namespace, run: Any) -> int:
+    """run() with the camera's AOI around the fixed point when --camera-aoi asks for it."""
+    camera = getattr(args, "camera_aoi", None)
+    if not camera:
+        return run()
+    from xyt_vision.aoi_request import FULL_FRAME, request_aoi, request_aoi_around
+
+    if args.target is None:
+        print(
+            "self_calib: --camera-aoi needs --target U V (the point it surrounds)", file=sys.stderr
+        )
+        return EXIT_FAILED
+    aoi, reason = request_aoi_around(node, camera, *args.target)
+    if reason:
+        print(f"self_calib: camera {camera} refused the AOI: {reason}", file=sys.stderr)
+        return EXIT_FAILED
+    print(f"camera {camera}: AOI {aoi.width} x {aoi.height} px at ({aoi.x}, {aoi.y})")
+    try:
+        return run()
+    finally:
+        request_aoi(node, camera, FULL_FRAME)
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -646,7 +676,9 @@ def main(argv: list[str] | None = None) -> int:
         spinner = Spinner(node)
         client = CalibrationClient(node)
         goal = build_goal(client, args)
-        return run_goal(client, args.command, goal, args.timeout)
+        return with_camera_aoi(
+            node, args, lambda: run_goal(client, args.command, goal, args.timeout)
+        )
     except GoalFailed as exc:
         print(f"self_calib: {exc}", file=sys.stderr)
         return EXIT_FAILED

@@ -54,3 +54,47 @@ def request_aoi(node: Node, camera: str, aoi: Aoi, timeout_s: float = 10.0) -> s
         return None if result.successful else result.reason
     finally:
         node.destroy_client(client)
+
+
+def sensor_size(node: Node, timeout_s: float = 10.0) -> tuple[int, int] | None:
+    """The camera's full image size [px] from a /camera/camera_info whose roi is the whole
+    image (zero offsets), or None when none came within timeout_s. `node` must spin."""
+    from sensor_msgs.msg import CameraInfo
+
+    from xyt_vision.frame_info import CAMERA_INFO_QOS, CAMERA_INFO_TOPIC
+
+    seen: list[tuple[int, int]] = []
+
+    def on_info(msg: CameraInfo) -> None:
+        if msg.roi.x_offset == 0 and msg.roi.y_offset == 0 and msg.width and msg.height:
+            seen.append((int(msg.width), int(msg.height)))
+
+    sub = node.create_subscription(CameraInfo, CAMERA_INFO_TOPIC, on_info, CAMERA_INFO_QOS)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not seen and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return seen[-1] if seen else None
+    finally:
+        node.destroy_subscription(sub)
+
+
+def request_aoi_around(
+    node: Node,
+    camera: str,
+    u: float,
+    v: float,
+    half: tuple[int, int] = SELF_AOI_HALF_PX,
+    timeout_s: float = 10.0,
+) -> tuple[Aoi | None, str | None]:
+    """Give camera node `camera` the full frame, read its size, then ask for the AOI around
+    (u, v) [px]: (the AOI, None) or (None, the reason). `node` must spin on another thread."""
+    reason = request_aoi(node, camera, FULL_FRAME, timeout_s)
+    if reason:
+        return None, reason
+    size = sensor_size(node, timeout_s)
+    if size is None:
+        return None, f"no full-frame /camera/camera_info within {timeout_s:g} s"
+    aoi = aoi_for_target(u, v, size, half)
+    reason = request_aoi(node, camera, aoi, timeout_s)
+    return (None, reason) if reason else (aoi, None)
