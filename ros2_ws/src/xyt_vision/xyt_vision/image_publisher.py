@@ -4,7 +4,8 @@
 ``path``, ``rate``, ``loop``, ``frame_id``; ``wait_for_subscriber`` holds the first
 frame until a subscriber has matched, and each next one until the reliable subscribers
 have acknowledged the last, for at most ``ACK_WAIT`` s, so that they get every frame).
-Frames are published at ``rate`` per second of the node's clock (simulated time under
+The camera node's recorded-images backend (``recorded_backend``), paced by this node's
+timer. Frames are published at ``rate`` per second of the node's clock (simulated time under
 ``use_sim_time``), stamped with that clock, as mono8, mono16 or bgr8 as read, each
 followed by a ``/camera/camera_info`` with its header (``frame_info``). Without
 ``loop`` the node exits (code 0) after the last frame; an unusable source ends it with
@@ -27,9 +28,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 from xyt_common.guard import guard_subscription
 
-from xyt_vision.frame_info import CAMERA_INFO_QOS, CAMERA_INFO_TOPIC, frame_info
-from xyt_vision.image_convert import array_to_image_fields
-from xyt_vision.image_sources import ImageSourceError, open_source
+from xyt_vision.camera_backend import CameraError, DeviceNotFound
+from xyt_vision.camera_node import frame_messages
+from xyt_vision.frame_info import CAMERA_INFO_QOS, CAMERA_INFO_TOPIC
+from xyt_vision.recorded_backend import EndOfRecording, RecordedBackend
 
 NODE_NAME = "image_publisher"
 IMAGE_TOPIC = "/camera/image_raw"
@@ -66,11 +68,17 @@ class ImagePublisher(Node):
         )
         path = str(self.get_parameter("path").value)
         if not path:
-            raise ImageSourceError("no image source: give PATH or -p path:=<folder or video>")
+            raise DeviceNotFound("no image source: give PATH or -p path:=<folder or video>")
         self.rate = float(self.get_parameter("rate").value)
         self.frame_id = str(self.get_parameter("frame_id").value)
-        self.source = open_source(path, rate_hz=None, loop=bool(self.get_parameter("loop").value))
-        self._frames = iter(self.source)
+        # the recorded-images camera backend, paced here by the node's timer (simulated
+        # time under use_sim_time) instead of its own wall-clock grab
+        self.backend = RecordedBackend(
+            {"path": path, "loop": bool(self.get_parameter("loop").value), "frame_rate": self.rate},
+            clock=lambda: self.get_clock().now().nanoseconds,
+        )
+        self.backend.open()
+        self.backend.start()
         self.published = 0
         self._hold = bool(self.get_parameter("wait_for_subscriber").value)
         self._paced = self._hold  # each frame waits for the acknowledgement of the last
@@ -91,21 +99,19 @@ class ImagePublisher(Node):
         if self._paced and self.published and not self._last_acked():
             return
         try:
-            frame = next(self._frames)
-        except StopIteration:
+            frame = self.backend.next_frame()
+        except EndOfRecording:
             self.finished = True
             self.get_logger().info(f"end of source after {self.published} frame(s)")
             return
-        except ImageSourceError as exc:
+        except CameraError as exc:
             self.finished = True
             self.error = str(exc)
             self.get_logger().error(self.error)
             return
-        msg = Image(**array_to_image_fields(frame.image, frame.encoding))
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = self.frame_id
+        msg, info = frame_messages(frame, frame.arrival_ns, self.frame_id)
         self.pub.publish(msg)
-        self.info_pub.publish(frame_info(msg))
+        self.info_pub.publish(info)
         self.published += 1
 
     def _last_acked(self) -> bool:
