@@ -107,9 +107,10 @@ class CameraNode(Node):
         self.specs = backend_specs(self.kind)
         for name, spec in self.specs.items():
             desc = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
-            desc.dynamic_typing = isinstance(spec.default, list)
+            # strings may be written as numbers in YAML (serial_number: 40012345)
+            desc.dynamic_typing = isinstance(spec.default, (list, str))
             self.declare_parameter(name, spec.default, desc)
-        settings = {name: self.get_parameter(name).value for name in self.specs}
+        settings = {name: self._value(name, self.get_parameter(name).value) for name in self.specs}
         if self.kind == "genicam":  # a missing or wrong producer ends start-up with the reason
             from xyt_vision.genicam_backend import check_producer, default_cti
 
@@ -137,6 +138,12 @@ class CameraNode(Node):
         self.add_on_set_parameters_callback(self._on_set)
         self.create_timer(1.0, self._diagnostics)
         self.stream.start()
+
+    def _value(self, name: str, value: Any) -> Any:
+        """A setting's value, strings given as numbers taken as their text."""
+        if isinstance(self.specs[name].default, str) and not isinstance(value, str):
+            return "" if value is None else str(value)
+        return value
 
     def _publish(self, frame: CameraFrame, stamp: ExposureStamp) -> None:
         msg, info = frame_messages(frame, stamp.stamp_ns, self.frame_id)
@@ -166,7 +173,7 @@ class CameraNode(Node):
                         raise ParameterRefused("latency_s", v, "not a number >= 0")
                     self.mapper.latency_s = float(v)
                 elif p.name in self.specs:
-                    self.backend.set_parameter(p.name, p.value)
+                    self.backend.set_parameter(p.name, self._value(p.name, p.value))
             except ParameterRefused as exc:
                 self.get_logger().warning(str(exc))
                 return SetParametersResult(successful=False, reason=str(exc))
