@@ -246,3 +246,49 @@ def test_bad_parameters_end_start_up_with_the_reason(params, message):
         assert message in proc.output()
     finally:
         proc.stop()
+
+
+def test_an_aoi_requested_through_the_parameters_crops_the_frames(ros):
+    from sensor_msgs.msg import CameraInfo
+    from xyt_vision.aoi_request import FULL_FRAME, request_aoi, request_aoi_around
+    from xyt_vision.camera_backend import Aoi
+
+    proc = NodeProcess("xyt_vision", "sim_camera", params={"frame_rate": 10.0})
+    try:
+        tip_pub = ros.node.create_publisher(PointStamped, TIP_TOPIC, 10)
+        images = ros.collect(Image, "/camera/image_raw", RELIABLE)
+        infos = ros.collect(CameraInfo, "/camera/camera_info", RELIABLE)
+        tip = PointStamped()
+        p = image_to_robot(np.array([500.0, 400.0]), PAPER_CAMERA)
+        tip.point.x, tip.point.y = float(p[0]), float(p[1])
+
+        def feeding():
+            tip_pub.publish(tip)
+            return bool(infos)
+
+        wait_for(feeding, 60, "frames of the tool tip")
+        aoi, reason = request_aoi_around(ros.node, "/sim_camera", 500.0, 400.0)
+        assert reason is None and aoi == Aoi(300, 240, 400, 320)
+
+        def cropped():
+            tip_pub.publish(tip)
+            return [i for i in infos if i.roi.width == 400] and images[-1].width == 400
+
+        wait_for(cropped, 60, "frames of the AOI")
+        info = next(i for i in reversed(infos) if i.roi.width == 400)
+        assert (info.roi.x_offset, info.roi.y_offset, info.width, info.height) == (
+            300,
+            240,
+            400,
+            320,
+        )
+        frame = images[-1]
+        image = image_to_array(frame.height, frame.width, frame.encoding, frame.step, frame.data)
+        d = find_sphere(image)
+        assert d.found and (d.u + 300, d.v + 240) == pytest.approx((500.0, 400.0), abs=0.05)
+        reason = request_aoi(ros.node, "/sim_camera", Aoi(900, 0, 400, 100))
+        assert reason and "aoi_" in reason and "exceeds the sensor" in reason
+        assert request_aoi(ros.node, "/sim_camera", FULL_FRAME) is None
+        wait_for(lambda: feeding() and images[-1].width == 1024, 60, "full frames again")
+    finally:
+        assert proc.stop() in (0, -2, 130), proc.output()
