@@ -22,7 +22,8 @@
   ``{"paper_7_5_hz": float, "full_frame": float, "aoi": float, "aoi_fps": float,
   "full_frame_fps": float}``.
 
-``--quick`` measures for shorter spans (the same code paths); the last line is the JSON.
+``--quick`` measures for shorter spans and designs on a 2.5 deg candidate grid (1 deg in
+full; the same code paths); the last line is the JSON.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ import time
 
 import numpy as np
 from xyt_vision.aoi_request import aoi_for_target
+from xyt_vision.camera_backend import Aoi
 from xyt_vision.camera_stream import CameraStream
 from xyt_vision.exposure_stamps import StampMapper
 from xyt_vision.genicam_backend import GenICamBackend
@@ -43,19 +45,22 @@ from xyt_vision.render import MicroscopeRenderer
 from xyt_vision.sim_backend import SimBackend
 
 
-def genicam_fps(width: int, height: int, seconds: float) -> float:
-    b = GenICamBackend(
-        {"device_index": 0, "frame_rate": 200.0, "aoi_width": width, "aoi_height": height}
-    )
+def genicam_fps(seconds: float) -> dict[str, float]:
+    """Frames/s from viky.cti at AcquisitionFrameRate 200, full frame then an AOI."""
+    b = GenICamBackend({"device_index": 0, "frame_rate": 200.0})
     b.open()
     b.start()
+    out = {}
     try:
-        b.grab(5.0)
-        n, t0 = 0, time.monotonic()
-        while time.monotonic() - t0 < seconds:
+        for key, aoi in (("full_frame", Aoi(0, 0, 800, 800)), ("aoi", Aoi(0, 0, 800, 100))):
+            b.set_aoi(aoi)
             b.grab(5.0)
-            n += 1
-        return n / (time.monotonic() - t0)
+            n, t0 = 0, time.monotonic()
+            while time.monotonic() - t0 < seconds:
+                b.grab(5.0)
+                n += 1
+            out[key] = n / (time.monotonic() - t0)
+        return out
     finally:
         b.close()
 
@@ -137,7 +142,7 @@ def reconnect_s() -> float:
         stream.stop()
 
 
-def self_bench_s() -> dict[str, float]:
+def self_bench_s(step_deg: float = 1.0) -> dict[str, float]:
     from xyt_core.bench_time import BenchTiming
     from xyt_core.design import design_self_calibration, paper_self_calibration_design
     from xyt_core.kinematics import PAPER_CAMERA, PAPER_SELF_CALIBRATION, JointLimits
@@ -159,6 +164,7 @@ def self_bench_s() -> dict[str, float]:
             target_sigma=preset.sigma,
             limits=limits,
             timing=timing,
+            step=math.radians(step_deg),
         )
         out[key] = float(design.bench_s)
         print(
@@ -172,20 +178,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short spans, same code paths")
     args = parser.parse_args()
-    span = 1.0 if args.quick else 5.0
+    span = 0.5 if args.quick else 5.0
     out: dict = {}
-    out["genicam_fps"] = {
-        "full_frame": genicam_fps(800, 800, span),
-        "aoi": genicam_fps(800, 100, span),
-    }
+    out["genicam_fps"] = genicam_fps(span)
     print(f"viky.cti frames/s: {out['genicam_fps']}")
-    out["genicam_latency_ms"] = genicam_latency_ms(2.0 if args.quick else 10.0)
+    out["genicam_latency_ms"] = genicam_latency_ms(1.0 if args.quick else 10.0)
     print(f"frame ready -> published [ms]: {out['genicam_latency_ms']}")
     out["stamp_error_us"] = stamp_error_us(200 if args.quick else 2000)
     print(f"stamp minus true exposure mid-point, rms [us]: {out['stamp_error_us']}")
     out["reconnect_s"] = reconnect_s()
     print(f"unplug -> first frame again [s]: {out['reconnect_s']:.3f}")
-    out["self_bench_s"] = self_bench_s()
+    out["self_bench_s"] = self_bench_s(2.5 if args.quick else 1.0)  # candidate grid [deg]
     print(json.dumps(out))
 
 
