@@ -186,6 +186,8 @@ class GenICamBackend:
         self.device_label = ""
         self._sensor = (0, 0)
         self._last_sequence = -1
+        self._offset: tuple[int, ...] = (0, 0)
+        self._exposure_s = 0.0
         self.warnings: list[str] = []
 
     # -- connection -----------------------------------------------------------------
@@ -220,6 +222,7 @@ class GenICamBackend:
             self.device_label = self._describe(infos[index])
             nm = ia.remote_device.node_map
             self._sensor = (self._max_of(nm, "Width"), self._max_of(nm, "Height"))
+            self._read_back(nm)
             try:
                 self._apply_all()
             except ParameterRefused:
@@ -350,20 +353,15 @@ class GenICamBackend:
             raise DeviceLost(f"camera {self.device_label} went away: {exc}") from None
         colour = bool(self.settings["colour"])
         image, encoding, bits = as_encoding(image, significant_bits(fmt), colour)
-        nm = ia.remote_device.node_map
-        aoi = Aoi(
-            int(nm.OffsetX.value) if nm.has_node("OffsetX") else 0,
-            int(nm.OffsetY.value) if nm.has_node("OffsetY") else 0,
-            width,
-            height,
-        )
+        # offsets and exposure as last written (read back after each write, not per frame)
+        aoi = Aoi(self._offset[0], self._offset[1], width, height)
         return CameraFrame(
             image=image,
             encoding=encoding,
             bit_depth=bits,
             aoi=aoi,
             arrival_ns=arrival,
-            exposure_s=self._exposure_now(nm),
+            exposure_s=self._exposure_s,
             device_ns=device_ns,
             sequence=sequence,
             incomplete=incomplete,
@@ -488,8 +486,16 @@ class GenICamBackend:
         elif key == "colour":
             if not isinstance(value, bool):
                 raise ParameterRefused(key, value, "not a bool")
-        warning = exposure_warning(self._exposure_now(nm), self.frame_period_s)
+        self._read_back(nm)
+        warning = exposure_warning(self._exposure_s, self.frame_period_s)
         self.warnings = [warning] if warning else []
+
+    def _read_back(self, nm: Any) -> None:
+        """Cache what each frame reports: the AOI's offsets and the exposure time."""
+        self._offset = tuple(
+            int(getattr(nm, f).value) if nm.has_node(f) else 0 for f in ("OffsetX", "OffsetY")
+        )
+        self._exposure_s = self._exposure_now(nm)
 
     def set_parameter(self, name: str, value: Any) -> Any:
         spec = GENICAM_PARAMETERS.get(name)
