@@ -11,8 +11,9 @@ transport set-up (see config/fastdds_large_images.xml) or ``reliable:=true``.
 A camera that reads an area of interest says so in each frame's ``/camera/camera_info``
 (``roi``, same header): the centroid is then moved by the roi's offset, so that it is
 in the sensor's pixels whatever AOI was read (the ``roi`` parameter below is in the
-image's own pixels). A frame whose camera_info has not arrived waits for it up to
-``AOI_WAIT_S`` once the camera has sent any; without one the offset is 0.
+image's own pixels). A frame that may be an AOI (smaller than the largest seen, or while
+the camera reads an offset AOI) waits up to ``AOI_WAIT_S`` for its camera_info; full
+frames never wait; without a camera_info the offset is 0.
 
 Frames wait in a bounded queue (``queue_size``) for a worker thread; when the worker
 falls behind, the oldest waiting frame is dropped. Drops, rates and processing time
@@ -253,6 +254,7 @@ class VisionNode(Node):
         )
         self._offsets: dict[int, tuple[int, int]] = {}  # stamp [ns] -> AOI offset [px]
         self._infos = threading.Condition()
+        self._largest = 0  # [px^2] the largest image seen (smaller ones may be an AOI)
         self.create_subscription(
             CameraInfo,
             CAMERA_INFO_TOPIC,
@@ -293,12 +295,18 @@ class VisionNode(Node):
             self._infos.notify_all()
 
     def _offset(self, msg: Image) -> tuple[int, int]:
-        """The AOI offset of this frame from its camera_info (waits up to AOI_WAIT_S)."""
+        """The AOI offset of this frame from its camera_info. It waits (up to AOI_WAIT_S)
+        only for a frame that may be an AOI: smaller than the largest seen, or while the
+        camera's last camera_info had an offset; full frames never wait."""
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        area = int(msg.width) * int(msg.height)
         with self._infos:
+            self._largest = max(self._largest, area)
             if not self._offsets:
                 return (0, 0)  # a camera without camera_info
-            self._infos.wait_for(lambda: stamp in self._offsets, AOI_WAIT_S)
+            last = self._offsets[next(reversed(self._offsets))]
+            if area < self._largest or last != (0, 0):
+                self._infos.wait_for(lambda: stamp in self._offsets, AOI_WAIT_S)
             return self._offsets.get(stamp, (0, 0))
 
     def _work(self) -> None:
