@@ -27,7 +27,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
-from xyt_common.node_runner import run_node
+from xyt_common.node_runner import parameter_help, run_node
 
 from xyt_vision.camera_backend import Aoi, CameraBackend, CameraFrame, ParameterRefused
 from xyt_vision.camera_stream import CameraStream
@@ -226,16 +226,24 @@ class CameraNode(Node):
         super().destroy_node()
 
 
+def all_parameters() -> dict[str, tuple[Any, str]]:
+    """Every parameter the node may declare: its own, then each backend's (named by it)."""
+    out = dict(NODE_PARAMETERS)
+    for kind in BACKENDS:
+        for name, spec in backend_specs(kind).items():
+            if name in out:
+                out[name] = (out[name][0], f"{out[name][1]}; {kind}: {spec.description}")
+            else:
+                out[name] = (spec.default, f"{kind}: {spec.description}")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the camera node (parameters: NODE_PARAMETERS and the backend's settings)."""
     return run_node(
         NODE_NAME,
-        f"One camera backend on {IMAGE_TOPIC} and {CAMERA_INFO_TOPIC}. Parameters: "
-        + ", ".join(f"{k} ({t})" for k, (_, t) in NODE_PARAMETERS.items())
-        + "; and the backend's settings (genicam: cti_file, serial_number, user_id, "
-        "device_index, pixel_format, colour, exposure_s, gain_db, frame_rate, aoi_x, aoi_y, "
-        "aoi_width, aoi_height, trigger, features; v4l2: device, width, height, frame_rate, "
-        "fourcc, colour; recorded: path, frame_rate, loop).",
+        f"One camera backend on {IMAGE_TOPIC} and {CAMERA_INFO_TOPIC}. "
+        + parameter_help(all_parameters()),
         CameraNode,
         argv,
         single_threaded=True,
