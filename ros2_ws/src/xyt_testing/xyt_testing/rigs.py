@@ -106,6 +106,8 @@ class BenchClockedRig(FakeRig):
         self.timing = BenchTiming()
         self.t = 0.0
         self.first_move = self.last_frame = None
+        self.frames_used = 0  # a BenchClock: frames not counted here (the run's own count)
+        self.start_joints = None
 
     def move(self, x, y, theta):
         before = self.reading()
@@ -139,9 +141,7 @@ class ClockedRig:
         self.bad_frames: set[int] = set()  # frame numbers whose centroid is not found
         self.frame_keys: dict[int, tuple] = {}  # frame -> noise key of the pose it shows
         self.last_frame = -1
-        if not capture:
-            self.capture = None  # a rig without pipelining: today's path
-            self.resolve = None
+        self.pipeline = capture  # False: a rig without pipelining, today's path
 
     def cancelled(self):
         return False
