@@ -143,8 +143,8 @@ def reconnect_s() -> float:
 
 
 def self_bench_s(step_deg: float = 1.0) -> dict[str, float]:
-    from xyt_core.design import design_self_calibration, paper_self_calibration_design
     from xyt_core.design.bench_time import BenchTiming
+    from xyt_core.design.optimal import design_self_calibration, paper_self_calibration_design
     from xyt_core.model.kinematics import JointLimits
     from xyt_core.model.paper import PAPER_CAMERA, PAPER_SELF_CALIBRATION
 

@@ -143,7 +143,7 @@ def live_calibration(result, scale: float = math.nan) -> Calibration:
 
 def test_reidentify_self_calibration_reproduces_the_live_result(tmp_path):
     from xyt_bags.bag_dataset import reidentify_from_bag
-    from xyt_core.identification import identify_self_calibration
+    from xyt_core.identification.solver import identify_self_calibration
 
     syn = self_calibration_dataset(seed=5)
     csv = read_dataset(syn.write_csv(tmp_path / "self.csv"))
@@ -163,7 +163,7 @@ def test_reidentify_self_calibration_reproduces_the_live_result(tmp_path):
 
 def test_reidentify_classical_uses_the_recorded_scale(tmp_path):
     from xyt_bags.bag_dataset import reidentify_from_bag
-    from xyt_core.identification import identify_classical
+    from xyt_core.identification.solver import identify_classical
 
     syn = classical_dataset(seed=2)
     csv = read_dataset(syn.write_csv(tmp_path / "c.csv"))

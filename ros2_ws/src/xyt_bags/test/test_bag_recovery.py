@@ -273,7 +273,7 @@ def test_a_corrupt_chunk_in_the_middle_is_skipped(tmp_path):
 
 def test_identify_works_on_a_killed_session(tmp_path):
     """read_session / reidentify_from_bag (identify --bag, the Identify service) on a killed bag."""
-    from xyt_core.identification import identify_self_calibration
+    from xyt_core.identification.solver import identify_self_calibration
     from xyt_core.protocol.synthetic import self_calibration_dataset
 
     syn = self_calibration_dataset(seed=5)

@@ -40,7 +40,7 @@ from .bag_typestore import default_message, ns_to_stamp, stamp_to_ns
 from .bag_writer import BagWriter
 
 if TYPE_CHECKING:
-    from xyt_core.identification import IdentificationResult
+    from xyt_core.identification.result import IdentificationResult
 
 __all__ = [
     "CALIBRATION_TOPIC",
@@ -298,7 +298,7 @@ def reidentify_from_bag(
     the same seed reproduces the live result. Raises `BagError` when the bag does
     not say what to identify, `DatasetError` when the samples cannot be used.
     """
-    from xyt_core.identification import identify_classical, identify_self_calibration
+    from xyt_core.identification.solver import identify_classical, identify_self_calibration
     from xyt_core.protocol.servo import servoed_joints
 
     if session is None:  # (a caller that read it already, e.g. for its recovery, passes it)

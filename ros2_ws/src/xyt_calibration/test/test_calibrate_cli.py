@@ -14,7 +14,7 @@ import pytest
 from xyt_bags.bag_dataset import write_session_bag
 from xyt_calibration import identify_cli
 from xyt_calibration.self_calib import main, parse, program_name
-from xyt_core.identification import identify_classical, identify_self_calibration
+from xyt_core.identification.solver import identify_classical, identify_self_calibration
 from xyt_core.model.paper import PAPER_SELF_CALIBRATION
 from xyt_core.protocol.synthetic import classical_dataset, self_calibration_dataset
 from xyt_core.records.calibration import Calibration

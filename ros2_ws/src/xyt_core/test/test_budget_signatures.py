@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 from sim_bench_data import CAMERA, SimBench
-from xyt_core.identification import identify_classical
 from xyt_core.identification.costs import classical_image_points, classical_residuals
+from xyt_core.identification.solver import identify_classical
 from xyt_core.protocol.synthetic import classical_trajectory
 from xyt_sim.budget import zero_budget
 from xyt_sim.errors import realise

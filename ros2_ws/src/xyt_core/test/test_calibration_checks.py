@@ -74,7 +74,7 @@ def test_classical_needs_every_parameter():
 
 
 def test_negative_scale_from_an_identification_is_refused():
-    from xyt_core.identification import identify_self_calibration
+    from xyt_core.identification.solver import identify_self_calibration
     from xyt_core.protocol.synthetic import self_calibration_dataset
 
     d = self_calibration_dataset(seed=2)

@@ -4,14 +4,13 @@ import math
 
 import numpy as np
 import pytest
+from xyt_core.design.bench_time import BenchTiming
+from xyt_core.design.information import DESIGN_NOISE, predict_classical
 from xyt_core.design.optimal import (
-    DESIGN_NOISE,
-    BenchTiming,
     design_classical,
     design_self_calibration,
     paper_classical_design,
     paper_self_calibration_design,
-    predict_classical,
 )
 from xyt_core.design.result import DesignError, sigma_ratio
 from xyt_core.design.search import camera_frames_within, sigma_floor

@@ -10,13 +10,13 @@ from xyt_core.identification.solver import (
     CLASSICAL_DEFAULT_BOUNDS,
     SELF_DEFAULT_BOUNDS,
     BoundsError,
-    DatasetError,
     identify_classical,
     identify_self_calibration,
 )
 from xyt_core.model.kinematics import CameraParameters, KinematicParameters
 from xyt_core.model.paper import PAPER_CAMERA
 from xyt_core.protocol.synthetic import NO_NOISE, classical_dataset, self_calibration_dataset
+from xyt_core.records.dataset import DatasetError
 
 
 def truth_of(d):

@@ -8,13 +8,13 @@ import tracemalloc
 import numpy as np
 import pytest
 from xyt_core import costs, identification
-from xyt_core.identification import (
+from xyt_core.identification.costs import pairwise_norm_sum_projected, self_calibration_cost
+from xyt_core.identification.solver import (
     MAX_MEASUREMENTS,
     MAX_PAPER_SELF_MEASUREMENTS,
     identify_classical,
     identify_self_calibration,
 )
-from xyt_core.identification.costs import pairwise_norm_sum_projected, self_calibration_cost
 from xyt_core.model.paper import PAPER_CLASSICAL_KINEMATICS, PAPER_SELF_CALIBRATION
 from xyt_core.protocol.synthetic import classical_dataset, self_calibration_dataset
 from xyt_core.records.dataset import DatasetError

@@ -17,11 +17,11 @@ from xyt_core.model.kinematics import (
     tool_tip_position,
     tool_tip_transform_dh,
 )
+from xyt_core.model.names import JOINT_NAMES
 from xyt_core.model.paper import IMAGE_SIZE, PAPER_CAMERA, PAPER_SELF_CALIBRATION
 from xyt_core.model.urdf import (
     DRIVER_LIMITS,
     DRIVER_VELOCITIES,
-    JOINT_NAMES,
     LINK_NAMES,
     NOMINAL_CAMERA,
     NOMINAL_KINEMATICS,

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 import pytest
-from xyt_core.identification import identify_classical
+from xyt_core.identification.solver import identify_classical
 from xyt_core.model.kinematics import (
     CameraParameters,
     KinematicParameters,

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from xyt_core.identification import identify_classical, identify_self_calibration
+from xyt_core.identification.solver import identify_classical, identify_self_calibration
 from xyt_core.model.kinematics import CameraParameters, JointLimits, KinematicParameters
 from xyt_core.protocol.procedures import (
     collect_classical,

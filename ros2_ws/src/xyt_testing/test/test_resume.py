@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from xyt_core.identification import identify_self_calibration
+from xyt_core.identification.solver import identify_self_calibration
 from xyt_core.protocol.resume import ResumeError, plan_classical_resume, plan_self_resume
 from xyt_core.protocol.rig import MoveFailed, Recorder, UnidirectionalRig
 from xyt_core.protocol.self_collection import collect_self_calibration

@@ -262,7 +262,7 @@ def test_unreachable_target_sigma_is_refused_before_any_motion(bench):
 
 def test_a_sigma_the_camera_rate_excludes_is_refused_as_such(bench):
     # the paper protocol's sigma within 60 bench s: 451 camera frames cannot reach tau
-    from xyt_core.design import paper_classical_design
+    from xyt_core.design.optimal import paper_classical_design
     from xyt_core.model.kinematics import KinematicParameters
 
     state, session, _ = bench
