@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import ast
 import re
-import subprocess
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -35,11 +34,37 @@ REPEATABILITY_HOME = CORE / "model" / "uncertainty.py"
 TEST_DIRS = ("test", "tests")
 
 
+#: folders that are not the project's source (build output, environments, caches, runs)
+NOT_SOURCE = {
+    ".git",
+    ".venv",
+    "build",
+    "install",
+    "log",
+    "__pycache__",
+    ".pytest_cache",
+    ".ruff_cache",
+    ".hypothesis",
+    "runs",
+    "reports",
+    "node_modules",
+}
+
+
 def _tracked() -> list[Path]:
-    out = subprocess.run(
-        ["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, text=True, check=True
-    ).stdout
-    return [ROOT / f for f in out.split("\0") if f and (ROOT / f).is_file()]
+    """The repository's source files: a walk of the tree without build output (no git,
+    which would be a process: this test runs in the ROS-free ``-m "not ros"`` set)."""
+    found = []
+    stack = [ROOT]
+    while stack:
+        folder = stack.pop()
+        for entry in folder.iterdir():
+            if entry.is_dir() and not entry.is_symlink():
+                if entry.name not in NOT_SOURCE and not entry.name.endswith(".egg-info"):
+                    stack.append(entry)
+            elif entry.is_file():
+                found.append(entry)
+    return sorted(found)
 
 
 def _in_test_dir(path: Path) -> bool:
@@ -216,6 +241,8 @@ def test_no_reference_to_the_tracker_by_number() -> None:
     bad = []
     for path in _tracked():
         if path.suffix not in TEXT_SUFFIXES and path.name not in ("run", "Dockerfile"):
+            continue
+        if path == Path(__file__).resolve():  # the pattern's own examples
             continue
         try:
             text = path.read_text(encoding="utf-8")
