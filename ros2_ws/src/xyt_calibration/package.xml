@@ -12,6 +12,7 @@
   <exec_depend>xyt_core</exec_depend>
   <exec_depend>xyt_driver</exec_depend>
   <exec_depend>xyt_interfaces</exec_depend>
+  <exec_depend>xyt_testing</exec_depend>
   <exec_depend>xyt_vision</exec_depend>
   <exec_depend>action_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
@@ -25,7 +26,6 @@
   <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>xyt_sim</test_depend>
-  <test_depend>xyt_testing</test_depend>
   <test_depend>builtin_interfaces</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-yourdfpy-pip</test_depend>

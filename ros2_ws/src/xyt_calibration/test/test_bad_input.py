@@ -18,7 +18,7 @@ import pytest
 
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
-from xyt_bags.bag_dataset import write_session_bag  # noqa: E402
+from xyt_calibration.drills import bad_input_node, killed_bag  # noqa: E402
 from xyt_core.calibration_store import Calibration, CalibrationError  # noqa: E402
 from xyt_interfaces.srv import GetCalibration, Identify, LoadCalibration  # noqa: E402
 from xyt_testing.bad_input import (  # noqa: E402
@@ -28,45 +28,11 @@ from xyt_testing.bad_input import (  # noqa: E402
     make_bad_files,
     send_all,
 )
-from xyt_testing.ros import NodeProcess, RosHarness, wait_for  # noqa: E402
+from xyt_testing.ros import RosHarness, wait_for  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 NS = "/xyt_calibration"
-
-
-def killed_bag(sessions: Path, dataset) -> Path:
-    """A session bag of `dataset` cut at 60 % of its bytes (what a kill -9 leaves)."""
-    full = write_session_bag(sessions / ".full-bag", dataset, custom_data={"self.seed": "3"})
-    data = next(full.glob("*.mcap")).read_bytes()
-    killed = sessions / "killed-bag"
-    killed.mkdir()
-    (killed / "killed-bag_0.mcap").write_bytes(data[: int(len(data) * 0.6)])
-    return killed
-
-
-def start_node(files, **params) -> NodeProcess:
-    return NodeProcess(
-        "xyt_calibration",
-        "calibration_node",
-        params={
-            "store_dir": str(files.store),
-            "data_dir": str(files.sessions),
-            "report_dir": str(files.reports),
-            "record_sessions": False,
-            "service_timeout": 0.5,
-            "identify_timeout": 60.0,
-            **params,
-        },
-        # HOME of its own, so a request for ~/x is seen; ROS's and the caches' files elsewhere
-        env={
-            "HOME": str(files.home),
-            "ROS_HOME": str(files.work / "ros_home"),
-            "XDG_CACHE_HOME": str(files.work / "cache"),
-            "XDG_CONFIG_HOME": str(files.work / "config"),
-            "MPLCONFIGDIR": str(files.work / "mpl"),
-        },
-    )
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +42,7 @@ def bench(tmp_path_factory):
         [files.outside, files.home, files.work / "data" / "store" / "read-only"],
         [Path("/etc/passwd"), files.work / "victim.txt", files.work / "x.yaml"],
     )
-    node = start_node(files)
+    node = bad_input_node(files)
     ros = RosHarness("bad_input_test")
     try:
         ros.call(GetCalibration, f"{NS}/get_calibration", GetCalibration.Request(), timeout=60.0)

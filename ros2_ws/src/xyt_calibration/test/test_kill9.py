@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
-from kill9_session import kill9_session  # noqa: E402
+from xyt_calibration.drills import kill9_session  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

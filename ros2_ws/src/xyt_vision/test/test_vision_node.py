@@ -20,74 +20,12 @@ import pytest
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
-from sensor_msgs.msg import Image  # noqa: E402
-from xyt_interfaces.msg import Centroid  # noqa: E402
+from xyt_testing.image_exchange import Exchange  # noqa: E402
 from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
 from xyt_vision.image_convert import array_to_image_fields  # noqa: E402
 from xyt_vision.render import MicroscopeRenderer  # noqa: E402
 
 TOL_PX = 0.03
-
-
-class Exchange:
-    """Publishes images and matches the centroids that come back by stamp."""
-
-    def __init__(
-        self,
-        ros,
-        image_topic="/camera/image_raw",
-        centroid_topic="/xyt/centroid",
-        reliable=True,
-    ):
-        self.ros = ros
-        qos = (
-            QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
-            if reliable
-            else qos_profile_sensor_data
-        )
-        self.pub = ros.node.create_publisher(Image, image_topic, qos)
-        self.lock = threading.Lock()
-        self.centroids: list[Centroid] = []
-        self.event = threading.Event()
-        ros.node.create_subscription(Centroid, centroid_topic, self._on_centroid, 50)
-        self._stamp = 0
-
-    def _on_centroid(self, msg):
-        with self.lock:
-            self.centroids.append(msg)
-        self.event.set()
-
-    def next_stamp(self):
-        self._stamp += 1
-        return self._stamp
-
-    def image(self, fields, frame_id="camera"):
-        msg = Image(**fields)
-        msg.header.stamp.sec = 1000
-        msg.header.stamp.nanosec = self.next_stamp()
-        msg.header.frame_id = frame_id
-        return msg
-
-    def find(self, nanosec):
-        with self.lock:
-            return next((c for c in self.centroids if c.header.stamp.nanosec == nanosec), None)
-
-    def ask(self, msg, timeout=60.0):
-        """Publish msg (again every 0.3 s) until its centroid arrives; return it."""
-        wait_for(lambda: self.pub.get_subscription_count() > 0, what="vision_node's subscription")
-        stamp = msg.header.stamp.nanosec
-
-        def answered():
-            self.event.clear()
-            got = self.find(stamp)
-            if got is None:
-                self.pub.publish(msg)
-                self.event.wait(0.3)
-                got = self.find(stamp)
-            return got
-
-        return wait_for(answered, timeout, f"the centroid of frame {stamp}")
 
 
 @pytest.fixture(scope="module")

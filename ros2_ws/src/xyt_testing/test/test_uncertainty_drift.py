@@ -7,14 +7,6 @@ import math
 
 import numpy as np
 import pytest
-from sim_bench_data import (
-    CAMERA,
-    SimBench,
-    bench,
-    scale_from_moves,
-    validate,
-    validation_targets,
-)
 from xyt_core.calibration_store import Calibration, CalibrationError, read_calibration
 from xyt_core.drift import (
     DriftError,
@@ -41,6 +33,14 @@ from xyt_core.uncertainty import (
 )
 from xyt_sim.budget import load_budget
 from xyt_sim.errors import realise
+from xyt_testing.sim_bench import (
+    CAMERA,
+    SimBench,
+    bench,
+    scale_from_moves,
+    validate,
+    validation_targets,
+)
 
 TEST_JOINTS = (np.array([250e-6, 360e-6]), np.array([150e-6, 260e-6]), np.array([0.4, 2.9]))
 

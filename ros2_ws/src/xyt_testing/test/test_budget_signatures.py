@@ -9,13 +9,13 @@ term predicts (docs/error_budget.md). Noise-free, so the signature is the whole 
 from __future__ import annotations
 
 import numpy as np
-from sim_bench_data import CAMERA, SimBench
 from xyt_core.costs import classical_image_points, classical_residuals
 from xyt_core.identification import identify_classical
 from xyt_core.sequences import classical_trajectory
 from xyt_sim.budget import zero_budget
 from xyt_sim.errors import realise
 from xyt_sim.optics import lens_displacement
+from xyt_testing.sim_bench import CAMERA, SimBench
 
 CENTRE_PX = np.array([511.5, 383.5])
 

@@ -1,6 +1,9 @@
-"""Helper of test_kill9 and benchmarks/robustness.py: kill -9 of calibration_node mid-session.
+"""Drills of calibration_node against a crash and bad input (its tests, benchmarks/robustness.py).
 
-What survived (issue 14).
+- `kill9_session(work)`: kill -9 of calibration_node mid-session, and what survived.
+- `killed_bag(sessions, dataset)`: a session bag cut as a kill -9 leaves it.
+- `bad_input_node(files)`: calibration_node on the hostile data roots of
+  `xyt_testing.bad_input.make_bad_files`, with a HOME of its own.
 
 `kill9_session(work)` brings up the simulated graph, starts a short
 self-calibration (12 poses, 30° apart, session recorded), sends SIGKILL to
@@ -24,6 +27,45 @@ import signal
 from pathlib import Path
 from typing import Any
 
+from xyt_testing.ros import NodeProcess
+
+
+def killed_bag(sessions: Path, dataset: Any) -> Path:
+    """A session bag of `dataset` cut at 60 % of its bytes (what a kill -9 leaves)."""
+    from xyt_bags.bag_dataset import write_session_bag
+
+    full = write_session_bag(sessions / ".full-bag", dataset, custom_data={"self.seed": "3"})
+    data = next(full.glob("*.mcap")).read_bytes()
+    killed = sessions / "killed-bag"
+    killed.mkdir()
+    (killed / "killed-bag_0.mcap").write_bytes(data[: int(len(data) * 0.6)])
+    return killed
+
+
+def bad_input_node(files: Any, **params: Any) -> NodeProcess:
+    """calibration_node on `files`' data roots (`xyt_testing.bad_input.BadFiles`)."""
+    return NodeProcess(
+        "xyt_calibration",
+        "calibration_node",
+        params={
+            "store_dir": str(files.store),
+            "data_dir": str(files.sessions),
+            "report_dir": str(files.reports),
+            "record_sessions": False,
+            "service_timeout": 0.5,
+            "identify_timeout": 60.0,
+            **params,
+        },
+        # HOME of its own, so a request for ~/x is seen; ROS's and the caches' files elsewhere
+        env={
+            "HOME": str(files.home),
+            "ROS_HOME": str(files.work / "ros_home"),
+            "XDG_CACHE_HOME": str(files.work / "cache"),
+            "XDG_CONFIG_HOME": str(files.work / "config"),
+            "MPLCONFIGDIR": str(files.work / "mpl"),
+        },
+    )
+
 
 def kill9_session(
     work: Path, *, time_scale: float = 4.0, poses: int = 12, kill_at: int = 6
@@ -32,13 +74,14 @@ def kill9_session(
     import rclpy
     from rclpy.node import Node
     from xyt_bags.bag import BagReader
-    from xyt_calibration.sim_graph import SimGraph
     from xyt_common.rclpy_fixes import SafeActionClient, Spinner
     from xyt_common.requests import send_goal
     from xyt_core.dataset import read_dataset
     from xyt_interfaces.action import SelfCalibrate
     from xyt_interfaces.msg import Measurement
     from xyt_testing.ros import RosHarness, wait_for
+
+    from xyt_calibration.sim_graph import SimGraph
 
     work = Path(work)
     sessions = work / "sessions"

@@ -1,5 +1,8 @@
 """Synthetic measurements from the simulated bench's physics (xyt_sim), for the extended model,
-drift and uncertainty tests and benchmarks/extended_model.py.
+drift and uncertainty tests and benchmarks/extended_model.py, self_compensation.py.
+
+ROS-free. It lives here, not in xyt_sim, because it drives xyt_core's procedures and ISO 9283
+summary (`SimRig`, `validate`): xyt_sim imports nothing of the code under test.
 
 Truth comes from xyt_sim only: the stage's chain gives the true tool tip at the platform
 positions, the optics the true image point. A move approaches every target from below on

@@ -9,15 +9,6 @@ import math
 import numpy as np
 import pytest
 import yaml
-from sim_bench_data import (
-    CAMERA,
-    axis_truth,
-    bench,
-    rotary_truth,
-    scale_from_moves,
-    validate,
-    validation_targets,
-)
 from xyt_core.extended_model import (
     ClassicalData,
     ExtendedModel,
@@ -30,6 +21,15 @@ from xyt_core.extended_model import (
 from xyt_core.identification import identify_classical
 from xyt_core.kinematics import joints_for_image_point
 from xyt_core.synthetic import classical_trajectory
+from xyt_testing.sim_bench import (
+    CAMERA,
+    axis_truth,
+    bench,
+    rotary_truth,
+    scale_from_moves,
+    validate,
+    validation_targets,
+)
 
 #: Terms made detectable: the guide shapes vary 10x faster (1.5 mm travel), lens k1 and
 #: the scale gradient ×50 (the bench's own are ~0.01 px over the calibrated area).

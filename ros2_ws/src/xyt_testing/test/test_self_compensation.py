@@ -12,7 +12,6 @@ import math
 
 import numpy as np
 import pytest
-from sim_bench_data import CAMERA, GEOMETRY, SimRig, bench
 from xyt_core.calibration_store import Calibration, CalibrationStore
 from xyt_core.kinematics import (
     CameraParameters,
@@ -57,6 +56,7 @@ from xyt_core.uncertainty import (
 )
 from xyt_sim.chain import Geometry, ideal_tool_tip, tool_tip
 from xyt_sim.optics import ideal_image_point, image_point
+from xyt_testing.sim_bench import CAMERA, GEOMETRY, SimRig, bench
 
 CENTROID_PX = 0.1
 REP = Repeatability(0.1e-6, 2e-6)
