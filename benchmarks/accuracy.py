@@ -1,4 +1,4 @@
-"""Benchmark: the paper's protocol on a simulated bench with an error budget (issue 10).
+"""Benchmark: the paper's protocol on a simulated bench with an error budget.
 
 Scale factor -> self-calibration (72 poses, 5 deg) -> classical calibration (1081
 measurements) -> ISO 9283 validation of both models (Table IV points, 30 cycles),
@@ -17,9 +17,9 @@ residuals); the last line is one JSON object:
 AP/RP: largest over the five test points (µm); bench_s: simulated seconds of the whole
 run (sum of the steps); self_vs_classical_sigma: (self − classical) of L and τ over
 sqrt(σ_self² + σ_classical²). Extra keys (`time_scale`, `quick`, `steps`, `truth`,
-`calibrations`, `thermal`) help the reading, the issue's keys are the contract.
+`calibrations`, `thermal`) help the reading, the keys above are the contract.
 
-Issue 11 (`compensated`, `predicted_over_measured`): after the protocol (plain, the
+Compensation (`compensated`, `predicted_over_measured`): after the protocol (plain, the
 paper's 5 squares), calibration_node's `error_model` is set to "extended" and a second
 classical calibration runs (EXTENDED_MEASUREMENTS on 12 squares, one Θ each: the paper's 5
 cannot separate the rotary harmonics), its extended model selected on its measurements;
@@ -34,17 +34,21 @@ result's centroid_sigma_px, which the node measures at rest, `noise_frames`) ove
 measured RMS distance attained − target over every cycle. `RP_difference_se_um`: the
 standard error of compensated − plain RP (bootstrap over the cycles,
 ``iso9283.rp_max_standard_error``; RP of 30 cycles is itself ±7 %), and
-`RP_no_worse_within_2_se` the issue's "RP no worse than plain" read at that precision.
+`RP_no_worse_within_2_se` "RP no worse than plain" read at that precision.
 The test points are the
 ISO 9283 plan's (Table IV), reached by inverse kinematics, none of them a pose any
 identification used: `test_point_distance_um` is, per model, the smallest joint-space
 distance from a test point's joints to any pose of the self-calibration or classical
 dataset at the same Θ.
 
-    python benchmarks/accuracy.py [--error-budget bench] [--budget-seed 1] [--quick]
+    python benchmarks/accuracy.py [--error-budget bench] [--budget-seed 1] [--quick | --smoke]
                                   [--drift-only]
 
-`"drift"` (issue 11, `drift_figures`): a second graph on the same budget whose warm-up
+`--smoke` (the test suite's short mode, tests/test_benchmarks.py) runs every step of the
+protocol, the compensation and the drift graph on tiny sizes (`SMOKE`): its figures mean
+nothing; `--quick` is the short run whose figures are quoted.
+
+`"drift"` (`drift_figures`): a second graph on the same budget whose warm-up
 waits (ΔT = 0) until sim_stage's `warmup_now` is set after the calibration, then +1 K with
 a 60 s time constant (room cycle off): scale, classical calibration (apply; error_model
 extended, EXTENDED_MEASUREMENTS on 12 squares, as the compensated step), ISO 9283 of
@@ -68,12 +72,22 @@ from pathlib import Path
 from xyt_calibration.demo import DemoConfig, run_demo, summary_lines
 
 ERROR_TERMS_TOPIC = "/xyt/sim/ground_truth/errors"
-#: calibration_node's error_model before each step (issue 11's compensated validations)
+#: calibration_node's error_model before each step (the compensated validations)
 ERROR_MODEL_BEFORE = {"classical-extended": "extended"}
 #: measurements of the extended model's classical calibration (12 squares, one Θ each)
 EXTENDED_MEASUREMENTS = 300
 #: calibration_node's error_model for the drift graph's classical calibration (drift_figures)
 DRIFT_ERROR_MODEL = "extended"
+#: --smoke: tiny sizes of every step (the code paths of the full run, no meaningful figure)
+SMOKE = {
+    "poses": 8,
+    "theta_step_deg": 45.0,
+    "measurements": 40,
+    "cycles": 2,
+    "scale_repetitions": 2,
+    "extended_measurements": 60,
+    "warmup_time_constant_s": 5.0,
+}
 #: error terms shown per step (SI keys of xyt_sim.truth.ErrorState.as_dict)
 SHOWN = ("delta_t_k", "camera_drift_x_m", "camera_drift_y_m", "tool_drift_x_m", "tool_drift_y_m")
 
@@ -152,8 +166,9 @@ def drift_figures(args: argparse.Namespace) -> dict[str, float]:
         if args.error_budget in ("ideal", "bench")
         else str(Path(args.error_budget).resolve())
     )
+    constant = SMOKE["warmup_time_constant_s"] if args.smoke else 60.0
     budget.write_text(
-        f"base: {base}\nthermal:\n  warmup_k: 1.0\n  warmup_time_constant_s: 60.0\n"
+        f"base: {base}\nthermal:\n  warmup_k: 1.0\n  warmup_time_constant_s: {constant}\n"
         "  start_s: -1.0e6\n  room_amplitude_k: 0.0\n"
     )
     graph = SimGraph(time_scale=args.time_scale, params=sim_params(work), log_dir=work / "logs",
@@ -185,20 +200,21 @@ def _drift_steps(node: object, args: argparse.Namespace, out: dict, temps: list[
             raise RuntimeError(f"{kind}: {result.message}")
         return result
 
-    cycles = 5 if args.quick else 30
-    run("scale", repetitions=5, apply=True)
+    cycles = _cycles(args)
+    run("scale", repetitions=SMOKE["scale_repetitions"] if args.smoke else 5, apply=True)
     # the model a cell would re-anchor: the extended one (the plain one's own error,
     # 1.2 um cold on budget seed 2, would hide what the re-anchor restores)
     if not set_parameter(parameter_client(node, "calibration_node"), "error_model",
                          DRIFT_ERROR_MODEL):  # fmt: skip
         raise RuntimeError(f"calibration_node refused error_model {DRIFT_ERROR_MODEL}")
     out["error_model"] = DRIFT_ERROR_MODEL
-    run("classical", measurements=EXTENDED_MEASUREMENTS, apply=True)
+    run("classical", measurements=_extended_measurements(args), apply=True)
     cold_t = temps[-1] if temps else nan
     out["cold_AP_um"] = run("validate", model="classical", cycles=cycles).ap_max_m * 1e6
     if not set_parameter(parameter_client(node, "sim_stage"), "warmup_now", True):
         raise RuntimeError("sim_stage refused warmup_now")
-    deadline = time.monotonic() + 2 * 600.0 / args.time_scale + 60.0
+    constant = SMOKE["warmup_time_constant_s"] if args.smoke else 60.0
+    deadline = time.monotonic() + 2 * 10 * constant / args.time_scale + 60.0
     while not (temps and temps[-1] - cold_t >= 0.99) and time.monotonic() < deadline:
         time.sleep(0.5)  # a benchmark: waits for the simulated warm-up to end
     out["after_K"] = (temps[-1] - cold_t) if temps else nan
@@ -215,6 +231,14 @@ def _drift_steps(node: object, args: argparse.Namespace, out: dict, temps: list[
         f"{out['reanchored_AP_um']:.3f} um ({re.poses} poses, "
         f"{out['reanchor_bench_s']:.1f} s bench, {re.bench_s:.1f} s simulated)"
     )
+
+
+def _cycles(args: argparse.Namespace) -> int:
+    return SMOKE["cycles"] if args.smoke else 5 if args.quick else 30
+
+
+def _extended_measurements(args: argparse.Namespace) -> int:
+    return SMOKE["extended_measurements"] if args.smoke else EXTENDED_MEASUREMENTS
 
 
 def parameter_client(node: object, target: str) -> object:
@@ -308,7 +332,7 @@ def _rp_se_um(result: object) -> float:
 
 
 def compensated_figures(steps: dict, out: dict) -> None:
-    """Issue 11: `compensated` AP/RP and `predicted_over_measured` per model (module doc)."""
+    """`compensated` AP/RP and `predicted_over_measured` per model (module doc)."""
     out["compensated"], out["predicted_over_measured"] = {}, {}
     out["test_point_distance_um"], out["extended_terms"] = {}, []
     classical = steps.get("classical-extended")
@@ -318,7 +342,7 @@ def compensated_figures(steps: dict, out: dict) -> None:
             {n.split(".")[0] for n in classical.result.calibration.term_names if "." in n}
             - {"base", "reference"}
         )
-    print("\nCompensated validation (issue 11; the same test points, extended model):")
+    print("\nCompensated validation (the same test points, extended model):")
     for model in ("self", "classical"):
         step = steps.get(f"validate-{model}-compensated")
         ok = step is not None and step.ok
@@ -367,6 +391,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--budget-seed", type=int, default=0, metavar="N")
     parser.add_argument("--time-scale", type=float, default=4.0, help="simulated s per real s")
     parser.add_argument("--quick", action="store_true", help="24 poses, 300 measurements, 5 cycles")
+    parser.add_argument(
+        "--smoke", action="store_true", help="the test suite's short mode: tiny sizes"
+    )
     parser.add_argument("--workdir", type=Path, default=None)
     parser.add_argument("--drift-only", action="store_true",
                         help="only the drift graph (the `drift` key)")  # fmt: skip
@@ -376,18 +403,23 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"error_budget": args.error_budget, "budget_seed": args.budget_seed,
                           "drift": drift}, allow_nan=True))  # fmt: skip
         return 0 if math.isfinite(drift["reanchored_AP_um"]) else 1
-    cycles = 5 if args.quick else 30
+    cycles = _cycles(args)
+    poses, step_deg, measurements = (24, 15.0, 300) if args.quick else (72, 5.0, 1081)
+    if args.smoke:
+        poses, step_deg = SMOKE["poses"], SMOKE["theta_step_deg"]
+        measurements = SMOKE["measurements"]
     config = DemoConfig(
         time_scale=args.time_scale,
-        poses=24 if args.quick else 72,
-        theta_step_deg=15.0 if args.quick else 5.0,
-        measurements=300 if args.quick else 1081,
+        poses=poses,
+        theta_step_deg=step_deg,
+        measurements=measurements,
         cycles=cycles,
+        scale_repetitions=SMOKE["scale_repetitions"] if args.smoke else 5,
         workdir=args.workdir or Path(tempfile.mkdtemp(prefix="xyt-bench-accuracy-")),
         error_budget=args.error_budget,
         budget_seed=args.budget_seed,
         extra_steps=[
-            ("classical-extended", "classical", {"measurements": EXTENDED_MEASUREMENTS}),
+            ("classical-extended", "classical", {"measurements": _extended_measurements(args)}),
             *(
                 (f"validate-{m}-compensated", "validate", {"model": m, "cycles": cycles})
                 for m in ("self", "classical")
@@ -465,6 +497,7 @@ def main(argv: list[str] | None = None) -> int:
     out.update(
         time_scale=config.time_scale,
         quick=bool(args.quick),
+        smoke=bool(args.smoke),
         workdir=str(workdir),
         steps={
             n: {"sim_s": s.sim_s, "wall_s": s.wall_s, "frames": s.frames, "ok": s.ok}
@@ -475,7 +508,7 @@ def main(argv: list[str] | None = None) -> int:
         thermal=thermal,
     )
     out["drift"] = drift_figures(args)
-    # the issue's keys first and last line: the machine-readable result
+    # the contract's keys first, and the last line: the machine-readable result
     print(json.dumps(out, allow_nan=True))
     complete = len(steps) == 5 + len(config.extra_steps)
     return 0 if complete and all(s.ok for s in steps.values()) else 1

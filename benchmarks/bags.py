@@ -1,14 +1,23 @@
-"""Session bags: image recording throughput, replay timing, offline re-identification.
+"""Session bags: image recording throughput and loss, replay timing, offline re-identification.
 
-* record_mb_s: 1024 x 768 mono8 frames (786 kB) offered, reliable, as fast as
-  `replay_session` (its own process) publishes them, recorded by
-  `SessionRecorder` (raw subscription, check of every frame, writer thread,
-  MCAP): MB written per second of wall time, first frame received -> bag
-  closed. Frames not recorded are reported (`record_dropped`: queue full;
-  `record_lost_in_transport`: the middleware's message_lost count);
+Every stream is offered reliably by `replay_session` (its own process, from a bag
+written here) and recorded by `SessionRecorder` in this process (raw subscription,
+check of every message, writer thread, MCAP), started once the player is on the
+graph so that it requests the reliable QoS offered. Per stream: offered, received,
+written, `dropped` (the recorder's queue full) and `lost_in_transport` (gaps in the
+publisher's sequence numbers and the middleware's message_lost count).
+
+* record_mb_s: 1024 x 768 mono8 frames (786 kB) as fast as the player publishes them
+  (rate 1000): MB written per second of wall time, first frame received -> bag
+  closed; `record_*` its counts, `record_fps` the frames received per second;
   `writer_mb_s` is the storage alone (BagWriter.write_raw of the same frames).
-  (A camera publishes best effort: under load DDS itself loses large frames
-  then, which the recorder reports as lost in transport.)
+* loss_free_fps: the same frames at 7.5, 15, 30, 60, 120 fps of bag time, played at
+  rate 1.0 (`rate_sweep`: counts per rate and the rate received): the highest rate at
+  which every frame was recorded (the rate received, when the player fell behind).
+* live_session: a session's streams together, the camera at 30 fps and joint states
+  at 50 Hz for 10 s: counts per topic and whether nothing was lost.
+  (A camera that publishes best effort loses large frames in DDS itself under load,
+  whatever the recorder does; docs/development.md. sim_camera publishes reliably.)
 * replay_timing_error_ms: a session-like stream (joint states at 50 Hz with
   jitter, measurements every ~0.4 s) replayed at rate 1.0 by `replay_session`
   and received by a subscriber in this process: median |Δt received − Δt recorded|
@@ -16,9 +25,10 @@
 * reidentify_s: `reidentify_from_bag` on a 1081-measurement classical session
   (paper design, synthetic.classical_dataset), reading the bag included; median of 3.
 
-    source scripts/env.sh && python benchmarks/bags.py [--frames N]
+    source scripts/env.sh && python benchmarks/bags.py [--frames N] [--quick]
 
-Last line: one JSON object.
+`--quick`: 12 frames, two rates, a 2 s live session, 50 replayed messages, one
+re-identification. Last line: one JSON object.
 """
 
 import os
@@ -37,10 +47,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "ros2_ws/src/xyt_bags"))
-
+from xyt_common.processes import executable_path  # noqa: E402
 from xyt_common.ros_domain import claim_domain_id  # noqa: E402
 
 claim_domain_id()  # a private ROS domain, localhost discovery
@@ -66,6 +73,8 @@ from xyt_core.synthetic import classical_dataset  # noqa: E402
 from xyt_interfaces.msg import Measurement  # noqa: E402
 
 START = 1_700_000_000_000_000_000
+IMAGE_TOPIC = "/camera/image_raw"
+IMAGE_TYPE = "sensor_msgs/msg/Image"
 
 
 class Graph:
@@ -94,7 +103,8 @@ class Graph:
 
 
 def replay(bag: Path, *args: str) -> subprocess.Popen:
-    exe = ROOT / "ros2_ws/install/xyt_bags/lib/xyt_bags/replay_session"
+    """`replay_session` as its own process, resolved as `ros2 run` does."""
+    exe = executable_path("xyt_bags", "replay_session")
     return subprocess.Popen(
         [sys.executable, str(exe), str(bag), *args],
         stdout=subprocess.PIPE,
@@ -122,49 +132,55 @@ def frames(n: int) -> list[bytes]:
     return out
 
 
-def bench_record(tmp: Path, n: int) -> dict:
-    blobs = frames(min(n, 8))
-    # storage alone
-    t = time.perf_counter()
-    with BagWriter(tmp / "writer_only") as w:
-        w.add_topic("/camera/image_raw", "sensor_msgs/msg/Image")
-        for k in range(n):
-            w.write_raw("/camera/image_raw", blobs[k % len(blobs)], START + k * 133_333_333)
-    writer_s = time.perf_counter() - t
-    writer_mb = n * len(blobs[0]) / 1e6
-    # through DDS: a reliable image stream offered by replay_session, as fast as it can
-    source = tmp / "images"
+def joint_state_blob() -> bytes:
+    msg = default_message(
+        "sensor_msgs/msg/JointState",
+        header=default_message("std_msgs/msg/Header", stamp=ns_to_stamp(START)),
+        name=["stage_x_joint", "stage_y_joint", "stage_theta_joint"],
+        position=np.array([1e-3, -2e-3, 0.5]),
+        velocity=np.zeros(3),
+        effort=np.zeros(0),
+    )
+    return bytes(session_typestore().serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+
+
+def record_stream(
+    tmp: Path, name: str, streams: dict[str, tuple[str, list[bytes], float]], seconds: float,
+    rate: float = 1.0,
+) -> dict:  # fmt: skip
+    """Offer `streams` (topic -> (type, blobs cycled, period s)) for `seconds` of bag time,
+    reliably, from `replay_session` at `rate`, and record them with a SessionRecorder in
+    this process; per topic what was offered, received, written, dropped, lost."""
+    source = tmp / f"{name}-source"
+    offered: dict[str, int] = {}
     with BagWriter(source) as w:  # offered reliable, so the recorder requests reliable
-        w.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", qos=offered_qos())
-        for k in range(n):
-            w.write_raw("/camera/image_raw", blobs[k % len(blobs)], START + k * 133_333_333)
-    graph = Graph("bench_recorder")
+        events = []
+        for topic, (msgtype, blobs, period) in streams.items():
+            w.add_topic(topic, msgtype, qos=offered_qos())
+            n = max(1, round(seconds / period))
+            offered[topic] = n
+            events += [(START + round(k * period * 1e9), topic, blobs[k % len(blobs)])
+                       for k in range(n)]  # fmt: skip
+        for stamp_ns, topic, blob in sorted(events, key=lambda e: e[0]):
+            w.write_raw(topic, blob, stamp_ns)
+    graph = Graph(f"bench_recorder_{name.replace('-', '_')}")
     try:
-        # the player keeps every frame until acknowledged (depth >= frames), and the
-        # recorder starts once the player is on the graph, so that it requests the
-        # reliable QoS offered: what is measured is the recorder, not best-effort loss
-        proc = replay(
-            source,
-            "--rate",
-            "1000",
-            "--wait-for-subscribers",
-            "60",
-            "--delay",
-            "1",
-            "--depth",
-            str(n + 10),
-        )
+        # the recorder starts once the player is on the graph, so that it requests the
+        # reliable QoS offered; the player keeps every message until acknowledged
+        depth = str(sum(offered.values()) + 10)
+        proc = replay(source, "--rate", str(rate), "--wait-for-subscribers", "60", "--delay", "1",
+                      "--depth", depth)  # fmt: skip
         deadline = time.monotonic() + 60
-        while graph.node.count_publishers("/camera/image_raw") == 0:
+        while any(graph.node.count_publishers(t) == 0 for t in streams):
             if time.monotonic() > deadline or proc.poll() is not None:
-                raise RuntimeError("replay_session did not come up")
+                raise RuntimeError(f"replay_session did not come up: {proc.communicate()[0]}")
             time.sleep(0.01)
-        rec = SessionRecorder(graph.node, tmp / "recorded", topics=["/camera/image_raw"])
+        rec = SessionRecorder(graph.node, tmp / f"{name}-recorded", topics=list(streams))
         rec.start()
         first = None
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 120 + seconds / rate
         while proc.poll() is None and time.monotonic() < deadline:
-            if first is None and rec.report().topics["/camera/image_raw"].received:
+            if first is None and any(s.received for s in rec.report().topics.values()):
                 first = time.monotonic()
             time.sleep(0.001)
         out = proc.communicate(timeout=30)[0]
@@ -172,21 +188,100 @@ def bench_record(tmp: Path, n: int) -> dict:
         closed = time.monotonic() - 0.3  # the quiet wait is not recording work
     finally:
         graph.close()
-    stats = report.topics["/camera/image_raw"]
-    seconds = closed - (first or closed)
+    topics = {
+        topic: {
+            "offered": offered[topic],
+            "received": s.received,
+            "written": s.written,
+            "dropped": s.dropped,
+            "lost_in_transport": s.lost,
+            "missing": offered[topic] - s.written,
+            "bytes": s.bytes,
+        }
+        for topic, s in report.topics.items()
+    }
     return {
-        "record_mb_s": stats.bytes / 1e6 / seconds if seconds > 0 else 0.0,
-        "record_frames": stats.written,
-        "record_dropped": stats.dropped,
-        "record_lost_in_transport": stats.lost,
-        "record_received": stats.received,
-        "record_offered": n,
-        "writer_mb_s": writer_mb / writer_s,
-        "replay_output": out.strip().splitlines()[-1] if out.strip() else "",
+        "topics": topics,
+        "seconds": closed - (first or closed),
+        "player": out.strip().splitlines()[-1] if out.strip() else "",
+        "error": report.error,
     }
 
 
-def bench_replay(tmp: Path) -> dict:
+def lossless(run: dict) -> bool:
+    """Every offered message written: none dropped, none lost."""
+    return not run["error"] and all(
+        t["missing"] == 0 and t["dropped"] == 0 and t["lost_in_transport"] == 0
+        for t in run["topics"].values()
+    )
+
+
+def bench_record(tmp: Path, n: int) -> dict:
+    blobs = frames(min(n, 8))
+    # storage alone
+    t = time.perf_counter()
+    with BagWriter(tmp / "writer_only") as w:
+        w.add_topic(IMAGE_TOPIC, "sensor_msgs/msg/Image")
+        for k in range(n):
+            w.write_raw(IMAGE_TOPIC, blobs[k % len(blobs)], START + k * 133_333_333)
+    writer_s = time.perf_counter() - t
+    writer_mb = n * len(blobs[0]) / 1e6
+    # through DDS: a reliable image stream offered by replay_session, as fast as it can
+    burst = record_stream(tmp, "burst", {IMAGE_TOPIC: (IMAGE_TYPE, blobs, 0.1333)}, n * 0.1333,
+                          rate=1000.0)  # fmt: skip
+    stats = burst["topics"][IMAGE_TOPIC]
+    seconds = burst["seconds"]
+    return {
+        "record_mb_s": stats["bytes"] / 1e6 / seconds if seconds > 0 else 0.0,
+        "record_frames": stats["written"],
+        "record_dropped": stats["dropped"],
+        "record_lost_in_transport": stats["lost_in_transport"],
+        "record_received": stats["received"],
+        "record_offered": stats["offered"],
+        "record_fps": stats["received"] / seconds if seconds > 0 else 0.0,
+        "writer_mb_s": writer_mb / writer_s,
+        "replay_output": burst["player"],
+    }
+
+
+def bench_rates(tmp: Path, rates: list[float], seconds: float, max_frames: int) -> dict:
+    """The image stream at each frame rate (bag time, played at rate 1.0): losses per rate,
+    and the highest rate recorded without loss (`loss_free_fps`, the rate received)."""
+    blobs = frames(8)
+    sweep, best = {}, 0.0
+    for fps in rates:
+        span = min(seconds, max_frames / fps)
+        run = record_stream(tmp, f"rate-{fps:g}", {IMAGE_TOPIC: (IMAGE_TYPE, blobs, 1.0 / fps)},
+                            span)  # fmt: skip
+        stats = run["topics"][IMAGE_TOPIC]
+        received_fps = (stats["received"] - 1) / run["seconds"] if run["seconds"] > 0 else 0.0
+        sweep[f"{fps:g}"] = {**stats, "received_fps": received_fps, "lossless": lossless(run)}
+        print(
+            f"  {fps:g} fps offered: {stats['written']}/{stats['offered']} written, "
+            f"{stats['lost_in_transport']} lost in transport, {stats['dropped']} dropped "
+            f"({received_fps:.1f} fps received)",
+            flush=True,
+        )
+        if lossless(run):
+            best = max(best, min(fps, received_fps))
+    return {"loss_free_fps": best, "rate_sweep": sweep}
+
+
+def bench_live(tmp: Path, fps: float, seconds: float) -> dict:
+    """A live session's streams together: camera at `fps` and joint states at 50 Hz."""
+    run = record_stream(
+        tmp,
+        "live",
+        {
+            IMAGE_TOPIC: (IMAGE_TYPE, frames(4), 1.0 / fps),
+            "/xyt/joint_states": ("sensor_msgs/msg/JointState", [joint_state_blob()], 0.02),
+        },
+        seconds,
+    )
+    return {"fps": fps, "seconds": seconds, "lossless": lossless(run), "topics": run["topics"]}
+
+
+def bench_replay(tmp: Path, count: int = 200) -> dict:
     rng = np.random.default_rng(3)
     path = tmp / "session"
     stamps: list[tuple[str, int]] = []
@@ -194,7 +289,7 @@ def bench_replay(tmp: Path) -> dict:
         w.add_topic("/xyt/joint_states", "sensor_msgs/msg/JointState")
         w.add_topic("/xyt_calibration/measurements", "xyt_interfaces/msg/Measurement")
         t = START
-        for i in range(200):  # 4 s: joint states at 50 Hz with jitter, measurements ~2.5 Hz
+        for i in range(count):  # joint states at 50 Hz with jitter, measurements ~2.5 Hz
             t += int(20e6 + rng.normal(0, 2e6))
             w.write(
                 "/xyt/joint_states",
@@ -241,19 +336,22 @@ def bench_replay(tmp: Path) -> dict:
     }
 
 
-def bench_reidentify(tmp: Path) -> dict:
+def bench_reidentify(tmp: Path, repeats: int = 3) -> dict:
     syn = classical_dataset(seed=7)
     csv = read_dataset(syn.write_csv(tmp / "classical.csv"))
-    cal = Calibration(method="classical", scale=float(syn.camera.scale))
+    p, c = syn.params, syn.camera
+    # the calibration the session published after its measurements: a classical result
+    # determines every parameter (the record refuses one without them); the truth stands in
+    cal = Calibration(method="classical", gamma=p.gamma, length=p.length, tau=p.tau,
+                      scale=float(c.scale), zeta=c.zeta, u0=c.u0, v0=c.v0)  # fmt: skip
     path = write_session_bag(tmp / "classical", csv, cal, custom_data={"classical.seed": "3"})
     times = []
     result = None
-    for _ in range(3):
+    for _ in range(repeats):
         t = time.perf_counter()
         result = reidentify_from_bag(path)
         times.append(time.perf_counter() - t)
     assert result is not None
-    p, c = syn.params, syn.camera
     truth = [p.gamma, p.length, p.tau, c.zeta, c.u0, c.v0]
     return {
         "reidentify_s": statistics.median(times),
@@ -266,29 +364,47 @@ def bench_reidentify(tmp: Path) -> dict:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=150, help="images in the recording run")
+    parser.add_argument("--frames", type=int, default=150, help="images in the burst run")
+    parser.add_argument("--quick", action="store_true", help="small sizes, the same code paths")
     args = parser.parse_args()
+    n = 12 if args.quick else args.frames
+    rates = [7.5, 30.0] if args.quick else [7.5, 15.0, 30.0, 60.0, 120.0]
     with tempfile.TemporaryDirectory(prefix="xyt-bench-bags-") as d:
         tmp = Path(d)
-        rec = bench_record(tmp, args.frames)
+        rec = bench_record(tmp, n)
         print(
             f"recording: {rec['record_mb_s']:.1f} MB/s through DDS "
             f"({rec['record_frames']}/{rec['record_offered']} frames written, "
             f"{rec['record_dropped']} dropped by the recorder, "
-            f"{rec['record_lost_in_transport']} lost in transport); "
-            f"storage alone {rec['writer_mb_s']:.0f} MB/s"
+            f"{rec['record_lost_in_transport']} lost in transport, "
+            f"{rec['record_fps']:.0f} frames/s received); "
+            f"storage alone {rec['writer_mb_s']:.0f} MB/s",
+            flush=True,
         )
-        rep = bench_replay(tmp)
+        print("1024 x 768 mono8 at a frame rate, reliable, played at rate 1.0:", flush=True)
+        sweep = bench_rates(tmp, rates, 1.0 if args.quick else 3.0, 12 if args.quick else 150)
+        print(f"highest frame rate recorded without loss: {sweep['loss_free_fps']:.1f} fps")
+        live = bench_live(tmp, 30.0, 2.0 if args.quick else 10.0)
+        print(
+            "live session (camera 30 fps + joint states 50 Hz): "
+            + "; ".join(
+                f"{topic} {t['written']}/{t['offered']} written, {t['lost_in_transport']} lost, "
+                f"{t['dropped']} dropped"
+                for topic, t in live["topics"].items()
+            ),
+            flush=True,
+        )
+        rep = bench_replay(tmp, 50 if args.quick else 200)
         print(
             f"replay at rate 1.0: median |Δt error| {rep['replay_timing_error_ms']:.3f} ms, "
             f"p95 {rep['replay_timing_error_p95_ms']:.3f} ms over {rep['replay_messages']} messages"
         )
-        ident = bench_reidentify(tmp)
+        ident = bench_reidentify(tmp, 1 if args.quick else 3)
         print(
             f"offline re-identification of {ident['reidentify_measurements']} measurements: "
             f"{ident['reidentify_s']:.2f} s"
         )
-    summary = {**rec, **rep, **ident}
+    summary = {**rec, **sweep, "live_session": live, **rep, **ident}
     summary.pop("replay_output", None)
     print(json.dumps(summary))
     return 0

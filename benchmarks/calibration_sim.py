@@ -1,4 +1,4 @@
-"""Benchmark: the main job's sequences on the simulated micropositioner (issue 6).
+"""Benchmark: the main job's sequences on the simulated micropositioner.
 
 Scale factor -> self-calibration (72 poses, 5 deg) -> classical calibration (1081
 measurements) -> ISO 9283 validation of both models (30 cycles), through the
@@ -13,7 +13,8 @@ take longer in simulated time; the default 1.0 runs the simulation in real time.
 Human lines first; the last line is one JSON object: for `self` and `classical`
 `sim_s`, `collect_sim_s`, `measurements`, `frames`, `fps`, `param_error` (estimate
 minus truth, SI), `param_sigma` and `error_over_sigma`; `validation` with `AP_um`
-and `RP_um` per model; `targets` with the issue's four checks.
+and `RP_um` per model; `targets` with four checks of the main job (each step's simulated
+time, every parameter within 3 σ of the truth, validated AP under 1 µm).
 
 Truth is that of the model the joints see. The model maps joint *readings* to
 the image; the simulated encoders sit on the motor side and lead the platform by
@@ -24,7 +25,7 @@ L, tau, zeta are unaffected). The classical entry also gives
 `param_error_platform_frame` and `error_over_sigma_platform_frame` against the
 unshifted values, and `targets` both checks.
 
-Then the designed runs of issue 13 on the same graph, the active (validated) self
+Then the designed runs (xyt_core.design) on the same graph, the active (validated) self
 calibration as the design's prior: a self-calibration designed for the paper
 protocol's σ (its predicted σ, ``design.paper_self_calibration_design``, the design's
 own noise model; one-step servo), the most precise classical design within 60 bench
@@ -40,10 +41,13 @@ last frame), `frames`, `frames_per_pose`, `predicted_sigma`,
 `predicted_bench_s`, `sigma` and `sigma_ratio` (achieved σ over the paper run's σ,
 per parameter), `predicted_sigma_ratio` (the design's over the preset's) and
 `error_over_sigma`; the paper runs get their `bench_s` and
-`frames_per_pose` too; `targets` adds the issue's checks (self ≤ 30 bench s with
+`frames_per_pose` too; `targets` adds the designs' checks (self ≤ 30 bench s with
 every ratio ≤ 1 and ≤ 2 frames per pose; classical ≤ 60 bench s with every ratio ≤ 1).
 
-    python benchmarks/calibration_sim.py [--time-scale 1.0] [--quick]
+    python benchmarks/calibration_sim.py [--time-scale 1.0] [--quick | --smoke]
+
+`--smoke` (the test suite's short mode, tests/test_benchmarks.py): every step on tiny
+sizes (8 poses, 40 measurements, 2 cycles, an 8-pose design); its figures mean nothing.
 """
 
 from __future__ import annotations
@@ -88,19 +92,21 @@ def _paper_sigma(steps, method):
     return list(msg.parameter_names), [float(s) for s in msg.std_dev]
 
 
-def _designed_steps(config):
-    """The issue 13 runs after the protocol: (name, kind, fields(steps))."""
+def _designed_steps(config, smoke=False):
+    """The designed runs after the protocol: (name, kind, fields(steps)). With `smoke`,
+    8 self poses (no σ target) and a 10 s classical budget instead."""
 
     def at_preset_sigma(method):
         sigma = PRESET_SIGMA[method]
         return {"target_sigma_names": list(sigma), "target_sigma_values": list(sigma.values())}
 
     def self_fields(steps):
-        return {"design": "optimal", "seed": config.seed, "apply": False,
-                **at_preset_sigma("self")}  # fmt: skip
+        target = {"poses": 8} if smoke else at_preset_sigma("self")
+        return {"design": "optimal", "seed": config.seed, "apply": False, **target}
 
     def classical_fields(steps):
-        return {"design": "optimal", "max_bench_s": 60.0, "seed": config.seed, "apply": False}
+        budget = 10.0 if smoke else 60.0
+        return {"design": "optimal", "max_bench_s": budget, "seed": config.seed, "apply": False}
 
     def classical_at_paper_sigma(steps):
         return {**classical_fields(steps), **at_preset_sigma("classical")}
@@ -157,6 +163,9 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--time-scale", type=float, default=1.0)
     parser.add_argument("--quick", action="store_true", help="24 poses, 300 measurements, 5 cycles")
+    parser.add_argument(
+        "--smoke", action="store_true", help="the test suite's short mode: tiny sizes"
+    )
     parser.add_argument("--workdir", type=Path, default=None)
     args = parser.parse_args(argv)
     config = DemoConfig(
@@ -167,7 +176,10 @@ def main(argv=None):
         cycles=5 if args.quick else 30,
         workdir=args.workdir or Path(tempfile.mkdtemp(prefix="xyt-bench-calibration-")),
     )
-    config.extra_steps = _designed_steps(config)
+    if args.smoke:
+        config.poses, config.theta_step_deg, config.measurements = 8, 45.0, 40
+        config.cycles, config.scale_repetitions = 2, 2
+    config.extra_steps = _designed_steps(config, args.smoke)
     steps, truth, report, workdir = run_demo(config, say=print, progress=False)
     print("\n".join(summary_lines(steps, truth)))
     print(f"report: {report}")
@@ -175,6 +187,7 @@ def main(argv=None):
         "time_scale": config.time_scale,
         "frame_rate_hz": truth.get("frame_rate", math.nan),
         "quick": bool(args.quick),
+        "smoke": bool(args.smoke),
         "workdir": str(workdir),
     }
     scale = steps.get("scale")

@@ -1,4 +1,4 @@
-"""Benchmark: optimal designs against the paper's protocols, and the one-step servo (issue 13).
+"""Benchmark: optimal designs against the paper's protocols, and the one-step servo.
 
 Per method: the designed point count, its predicted σ per parameter, the paper preset's
 predicted σ, `sigma_ratio` (designed σ / preset σ, ≤ 1 is at least as good) and the
@@ -7,7 +7,7 @@ predicted bench seconds (``design.BenchTiming``: simulator speeds, 50 ms settlin
 
 * self-calibration: the design that matches the preset's σ on every parameter;
 * classical: the design that matches the preset's σ, and the most precise designs
-  that fit 60 and 30 bench seconds (the issue's target; see the note on L below).
+  that fit 60 and 30 bench seconds (the bench-time targets; see the note on L below).
 
 Then the self-calibration design is run through the procedures on a ROS-free
 simulated rig (``xyt_driver.sim_model.SimulatedStage``: velocities, settling,
@@ -18,23 +18,20 @@ per pose, simulated bench seconds and the identified error over σ.
 
 Human lines first; the last line is one JSON object.
 
-    python benchmarks/design.py
+    python benchmarks/design.py [--quick]
+
+--quick: a 12-pose self-calibration design on a 10° candidate grid, classical candidates on
+a 9 x 7 image grid at 3 Θ levels (the same code paths; the ratios then differ).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
-for _pkg in ("xyt_driver", "xyt_core", "xyt_sim"):
-    sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / _pkg))
-
-from xyt_core.design import (  # noqa: E402
+from xyt_core.design import (
     DESIGN_NOISE,
     BenchTiming,
     DesignError,
@@ -44,8 +41,8 @@ from xyt_core.design import (  # noqa: E402
     paper_self_calibration_design,
     sigma_ratio,
 )
-from xyt_core.identification import identify_self_calibration  # noqa: E402
-from xyt_core.kinematics import (  # noqa: E402
+from xyt_core.identification import identify_self_calibration
+from xyt_core.kinematics import (
     PAPER_CAMERA,
     PAPER_SELF_CALIBRATION,
     CameraParameters,
@@ -53,15 +50,15 @@ from xyt_core.kinematics import (  # noqa: E402
     KinematicParameters,
     robot_to_image,
 )
-from xyt_core.procedures import (  # noqa: E402
+from xyt_core.procedures import (
     CentroidSample,
     Joints,
     Recorder,
     UnidirectionalRig,
     collect_self_calibration,
 )
-from xyt_core.servo import PosePredictor, correct_servo_residuals  # noqa: E402
-from xyt_driver.sim_model import SimulatedStage  # noqa: E402
+from xyt_core.servo import PosePredictor, correct_servo_residuals
+from xyt_driver.sim_model import SimulatedStage
 
 TRUTH = PAPER_SELF_CALIBRATION  # sim.yaml's truth
 CAMERA = PAPER_CAMERA
@@ -155,13 +152,23 @@ def show(name: str, design, preset) -> dict:
     }
 
 
-def main() -> None:
-    print(f"noise: {DESIGN_NOISE}; timing: {TIMING}")
-    out: dict = {}
-    self_preset = paper_self_calibration_design(TRUTH, CAMERA, timing=TIMING)
-    self_design = design_self_calibration(
-        TRUTH, CAMERA, target_sigma=self_preset.sigma, limits=LIMITS, timing=TIMING
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="a 12-pose self design on a 10° grid, classical candidates on a 9 x 7 grid",
     )
+    args = parser.parse_args(argv)
+    print(f"noise: {DESIGN_NOISE}; timing: {TIMING}")
+    out: dict = {"quick": args.quick}
+    self_preset = paper_self_calibration_design(TRUTH, CAMERA, timing=TIMING)
+    if args.quick:
+        self_size = {"n_points": 12, "step": math.radians(10.0)}
+        cla_grid = {"grid": (9, 7), "theta_levels_options": (3,)}
+    else:
+        self_size, cla_grid = {"target_sigma": self_preset.sigma}, {}
+    self_design = design_self_calibration(TRUTH, CAMERA, limits=LIMITS, timing=TIMING, **self_size)
     out["self"] = show("self-calibration at the preset's sigma", self_design, self_preset)
 
     nominal = KinematicParameters(gamma=0.0, length=80e-6, tau=TRUTH.tau + 0.1)
@@ -181,7 +188,7 @@ def main() -> None:
 
     cla_preset = paper_classical_design(TRUTH, CAMERA, timing=TIMING)
     cla_design = design_classical(
-        TRUTH, CAMERA, target_sigma=cla_preset.sigma, limits=LIMITS, timing=TIMING
+        TRUTH, CAMERA, target_sigma=cla_preset.sigma, limits=LIMITS, timing=TIMING, **cla_grid
     )
     out["classical"] = show("classical at the preset's sigma", cla_design, cla_preset)
     s = math.hypot(DESIGN_NOISE.centroid_sigma_px, DESIGN_NOISE.joint_sigma_m / CAMERA.scale)
@@ -190,14 +197,16 @@ def main() -> None:
           f"the preset's sigma_L needs N >= {bound_n:.0f} settled points")  # fmt: skip
     out["classical"]["length_bound_points"] = bound_n
     for budget in (60.0, 30.0):
-        d = design_classical(TRUTH, CAMERA, max_bench_s=budget, limits=LIMITS, timing=TIMING)
+        d = design_classical(
+            TRUTH, CAMERA, max_bench_s=budget, limits=LIMITS, timing=TIMING, **cla_grid
+        )
         out["classical"][f"within_{budget:.0f}_s"] = show(
             f"classical, most precise within {budget:.0f} bench s", d, cla_preset
         )
     try:
         design_classical(
             TRUTH, CAMERA, target_sigma=cla_preset.sigma, max_bench_s=60.0, limits=LIMITS,
-            timing=TIMING,
+            timing=TIMING, **cla_grid,
         )  # fmt: skip
         refused = None
     except DesignError as exc:

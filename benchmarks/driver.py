@@ -1,18 +1,27 @@
-"""driver_node on the controller emulators: rate, latencies, reconnect, fault recovery.
+"""driver_node on the controller emulators: rate, gaps, latencies, reconnect, fault recovery.
 
 The emulators (`emulate_controllers`) and `driver_node` run as their own
 processes, resolved like `ros2 run`; this process commands over DDS and injects
 faults through the emulators' control socket. Emulated M-111.1DG at 1.5 mm/s.
+Joint states are received on a side node with an executor of its own
+(`rclpy_fixes.SideNode`), so that their arrival times are not delayed by this
+process's own action and service traffic.
 
 * joint_state_hz: joint states received over a few seconds, from their stamps.
+* joint_state_max_gap_ms: the largest gap between the stamps of two consecutive
+  joint states, from the rate window to the end of the cancels (no fault injected).
 * move_latency_ms: goal accepted (goal response received here) → first joint
   state received that shows motion; median of several moves. The node starts
   the move before its goal response reaches us, so this can be near 0;
-  move_latency_from_send_ms counts from the goal request instead.
+  move_latency_from_send_ms (median) and move_latency_from_send_p95_ms count
+  from the goal request instead.
 * cancel_stop_ms: cancel request sent → the stage stopped, i.e. the stamp of the
-  first joint state at the final stopped position (stamps are the node's
-  sampling times, one poll period of resolution); median. Also the node's own
-  figure (cancel callback → stop commands acknowledged by the controllers).
+  first joint state from which on X stays where the canceled goal's result says
+  it stopped (within STOPPED_M; stamps are the node's sampling times, one poll
+  period of resolution); median. Also the node's own figure
+  (cancel_stop_command_ms: cancel callback → stop commands acknowledged by the
+  controllers). A cancel whose response does not list the goal came after the
+  move had ended: that repetition is done again (at most 3 times).
 * reconnect_s: the port comes back (reconnect sent to the emulator) → the node
   operational again (controller_info connected and joint states with the joint).
 * silent_controller_stall_s: Θ stops answering for good: the longest gap in
@@ -20,7 +29,13 @@ faults through the emulators' control socket. Emulated M-111.1DG at 1.5 mm/s.
 * faults: for each injectable fault, "recovered" when the goal it hit ended in
   an abort naming the fault and the next move succeeded; otherwise what happened.
 
-    source scripts/env.sh && python benchmarks/driver.py [--repeats N]
+    source scripts/env.sh && python benchmarks/driver.py [--repeats N] [--quick] [--runs N]
+
+`--runs N` runs the whole measurement N times, each in a fresh process (emulators,
+driver_node and this benchmark's own ROS context all new), prints every run's line and
+then the worst run's figures over the runs (lowest rate, highest gap, latencies,
+cancel and reconnect); it exits 1 unless every run completed with every fault
+recovered. `--quick`: 2 moves, 2 cancels, a 1 s rate window (the same code paths).
 
 Last line: one JSON object.
 """
@@ -31,30 +46,53 @@ import argparse
 import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
+import threading
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "ros2_ws/src/xyt_driver"))
-
-from xyt_common.ros_domain import claim_domain_id  # noqa: E402
+from xyt_common.ros_domain import claim_domain_id
 
 claim_domain_id()  # a private ROS domain, localhost discovery
 
 from action_msgs.msg import GoalStatus  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from xyt_common.rclpy_fixes import SideNode  # noqa: E402
 from xyt_driver.emulators.faults import send_control  # noqa: E402
 from xyt_interfaces.action import MoveJoints, Reference  # noqa: E402
 from xyt_interfaces.srv import GetControllerInfo  # noqa: E402
 from xyt_testing.ros import NodeProcess, RosHarness, wait_for, wait_future  # noqa: E402
 
 VELOCITY = 1.5e-3
+#: [m] a joint state this close to the canceled goal's final X counts as stopped there
+#: (the emulated encoder's resolution is far below; the stage moves 30 µm per poll)
+STOPPED_M = 1e-7
+#: keys of the JSON line and how the worst of several runs is taken
+WORST = {
+    "joint_state_hz": min,
+    "joint_state_max_gap_ms": max,
+    "move_latency_ms": max,
+    "move_latency_from_send_ms": max,
+    "move_latency_from_send_p95_ms": max,
+    "cancel_stop_ms": max,
+    "cancel_stop_command_ms": max,
+    "reconnect_s": max,
+    "silent_controller_stall_s": max,
+}
 
 
 def stamp(msg: JointState) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def p95(values: list[float]) -> float:
+    """95th percentile (linear interpolation between order statistics)."""
+    s = sorted(values)
+    k = 0.95 * (len(s) - 1)
+    lo = int(k)
+    hi = min(lo + 1, len(s) - 1)
+    return s[lo] + (s[hi] - s[lo]) * (k - lo)
 
 
 class Bench:
@@ -62,11 +100,21 @@ class Bench:
         self.ros = ros
         self.control = control
         self.arrivals: list[tuple[float, JointState]] = []
-        ros.node.create_subscription(
-            JointState, "/xyt/joint_states", lambda m: self.arrivals.append((time.time(), m)), 50
-        )
+        self._lock = threading.Lock()
+        self.side = SideNode(ros.node, "_joints")
+        self.side.node.create_subscription(JointState, "/xyt/joint_states", self._on_joints, 50)
+        self.side.start()
         self.move_client = ros.action_client(MoveJoints, "/xyt/move_joints")
         self.ref_client = ros.action_client(Reference, "/xyt/reference")
+
+    def _on_joints(self, msg: JointState) -> None:
+        arrived = time.time()
+        with self._lock:
+            self.arrivals.append((arrived, msg))
+
+    def since(self, index: int) -> list[tuple[float, JointState]]:
+        with self._lock:
+            return self.arrivals[index:]
 
     def latest(self) -> JointState:
         n = len(self.arrivals)
@@ -98,17 +146,20 @@ class Bench:
     def info(self) -> GetControllerInfo.Response:
         return self.ros.call(GetControllerInfo, "/xyt/controller_info", GetControllerInfo.Request())
 
-    def wait_motion(self, start: tuple[float, ...], after: float) -> float:
-        """Arrival time of the first joint state received after `after` away from `start`."""
+    def wait_motion(self, start: tuple[float, ...], index: int) -> float:
+        """Arrival time of the first joint state, from `index` on, away from `start`."""
 
         def moved() -> float | None:
-            for arrived, msg in self.arrivals[-50:]:
-                if arrived >= after and len(msg.name) == 3:
+            for arrived, msg in self.since(index):
+                if len(msg.name) == 3:
                     if max(abs(p - s) for p, s in zip(msg.position, start, strict=True)) > 1e-7:
                         return arrived
             return None
 
         return wait_for(moved, 30, "motion")
+
+    def close(self) -> None:
+        self.side.stop()
 
 
 def far(start: tuple[float, ...], distance: float) -> tuple[float, float, float]:
@@ -116,49 +167,77 @@ def far(start: tuple[float, ...], distance: float) -> tuple[float, float, float]
     return (x, start[1], start[2])
 
 
-def measure_rate(bench: Bench, seconds: float = 3.0) -> float:
+def measure_rate(bench: Bench, seconds: float) -> float:
     first = len(bench.arrivals)
     bench.latest()
     time.sleep(seconds)  # a measurement window, not a wait for an event
-    msgs = [m for _, m in bench.arrivals[first:]]
+    msgs = [m for _, m in bench.since(first)]
     return (len(msgs) - 1) / (stamp(msgs[-1]) - stamp(msgs[0]))
 
 
-def measure_move_latency(bench: Bench, repeats: int) -> tuple[float, float]:
-    """Median (accepted → motion, sent → motion) [ms]."""
+def measure_move_latency(bench: Bench, repeats: int) -> tuple[float, float, float]:
+    """(accepted → motion median, sent → motion median, sent → motion p95) [ms]."""
     from_accept, from_send = [], []
     for _ in range(repeats):
         start = bench.position()
+        index = len(bench.arrivals)
         sent = time.time()
         handle = bench.send(far(start, 3e-4))
         accepted = time.time()
         assert handle.accepted
-        moved = bench.wait_motion(start, sent)
+        moved = bench.wait_motion(start, index)
         from_accept.append(max(0.0, moved - accepted) * 1e3)  # motion may show before the reply
         from_send.append((moved - sent) * 1e3)
-        assert bench.ros.result(handle, timeout=60).status == GoalStatus.STATUS_SUCCEEDED
-    return statistics.median(from_accept), statistics.median(from_send)
+        res = bench.ros.result(handle, timeout=60)
+        assert res.status == GoalStatus.STATUS_SUCCEEDED, res.result.message
+    return statistics.median(from_accept), statistics.median(from_send), p95(from_send)
+
+
+def stopped_at(msgs: list[JointState], final: float) -> JointState:
+    """The first message from which on X stays within STOPPED_M of `final`."""
+    stopped = None
+    for m in msgs:
+        if abs(m.position[0] - final) <= STOPPED_M:
+            stopped = stopped or m
+        else:
+            stopped = None
+    if stopped is None:
+        raise RuntimeError(f"X never settled at the stop position {final!r} in the joint states")
+    return stopped
 
 
 def measure_cancel(bench: Bench, repeats: int) -> tuple[float, float]:
     seen, reported = [], []
-    for _ in range(repeats):
+    tries = 0
+    while len(seen) < repeats:
+        tries += 1
+        if tries > repeats + 3:
+            raise RuntimeError(f"{tries - 1} cancels, {tries - 1 - len(seen)} after the move ended")
         start = bench.position()
-        handle = bench.send(far(start, 3e-3))
-        bench.wait_motion(start, time.time())
+        index = len(bench.arrivals)
+        handle = bench.send(far(start, 4.5e-3))  # 3 s at 1.5 mm/s
+        bench.wait_motion(start, index)
         time.sleep(0.2)  # well into the move
         sent = time.time()
-        wait_future(handle.cancel_goal_async())
+        response = wait_future(handle.cancel_goal_async())
         res = bench.ros.result(handle, timeout=60)
+        if not response.goals_canceling:  # the move had ended: not a cancel to time
+            print(f"  cancel after the move ended ({res.result.message}); again", flush=True)
+            continue
         assert res.status == GoalStatus.STATUS_CANCELED, res.result.message
         final = res.result.x
         for _ in range(5):
             bench.latest()  # a few joint states after the cancel
-        after = [m for _, m in bench.arrivals[-60:] if stamp(m) > sent - 0.5 and len(m.name) == 3]
-        stopped = next(m for m in after if abs(m.position[0] - final) < 1e-9)
-        seen.append((stamp(stopped) - sent) * 1e3)
+        after = [m for _, m in bench.since(index) if stamp(m) > sent - 0.5 and len(m.name) == 3]
+        seen.append((stamp(stopped_at(after, final)) - sent) * 1e3)
         reported.append(float(res.result.message.split("stopped ")[1].split(" ms")[0]))
     return statistics.median(seen), statistics.median(reported)
+
+
+def max_gap_ms(bench: Bench, first: int) -> float:
+    """Largest gap between consecutive joint-state stamps from arrival `first` on [ms]."""
+    stamps = sorted(stamp(m) for _, m in bench.since(first))
+    return max(b - a for a, b in zip(stamps, stamps[1:], strict=False)) * 1e3
 
 
 def measure_reconnect(bench: Bench) -> float:
@@ -183,7 +262,7 @@ def measure_silent_stall(bench: Bench) -> float:
     wait_for(lambda: not bench.info().connected[2], 30, "the silent controller dropped")
     for _ in range(5):
         bench.latest()
-    stamps = [stamp(m) for _, m in bench.arrivals[first:]]
+    stamps = [stamp(m) for _, m in bench.since(first)]
     bench.control_op("clear", "mcs")
     wait_for(lambda: all(bench.info().connected), 30, "Theta back")
     return max(b - a for a, b in zip(stamps, stamps[1:], strict=False))
@@ -206,9 +285,10 @@ def try_fault(bench: Bench, kind: str) -> str:
     goal = (start[0], start[1], start[2] + 0.3) if kind == "stuck" else far(start, 2e-3)
     if when == "before":
         bench.inject(target, kind, **options)
+    index = len(bench.arrivals)
     handle = bench.send(goal, 1.0 if kind == "stuck" else 0.0)
     if when == "during":
-        bench.wait_motion(start, time.time())
+        bench.wait_motion(start, index)
         bench.inject(target, kind, **options)
     res = bench.ros.result(handle, timeout=60)
     if kind == "stuck":
@@ -224,14 +304,12 @@ def try_fault(bench: Bench, kind: str) -> str:
     return "recovered"
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5)
-    args = parser.parse_args()
+def measure(repeats: int, cancels: int, window: float) -> dict:
+    """One whole measurement on fresh emulators and a fresh driver_node."""
     link_dir = tempfile.mkdtemp(prefix="xyt-bench-")
     os.rmdir(link_dir)  # the emulators create it (and remove it on exit)
     emulators = NodeProcess("xyt_driver", "emulate_controllers", ["--link-dir", link_dir])
-    node = ros = None
+    node = ros = bench = None
     try:
         control = os.path.join(link_dir, "control.sock")
         wait_for(lambda: os.path.exists(control), 60, "the emulators")
@@ -252,52 +330,120 @@ def main() -> int:
         )
         assert ref.status == GoalStatus.STATUS_SUCCEEDED, ref.result.message
 
-        hz = measure_rate(bench)
-        print(f"joint states: {hz:.1f} Hz (target 50)")
-        latency, latency_sent = measure_move_latency(bench, args.repeats)
+        first = len(bench.arrivals)
+        hz = measure_rate(bench, window)
+        print(f"joint states: {hz:.1f} Hz (target 50)", flush=True)
+        latency, latency_sent, latency_p95 = measure_move_latency(bench, repeats)
         print(
             f"move latency -> motion in joint states: {latency:.0f} ms from goal accepted, "
-            f"{latency_sent:.0f} ms from goal sent (medians)"
+            f"{latency_sent:.0f} ms from goal sent (medians; p95 {latency_p95:.0f} ms)",
+            flush=True,
         )
-        cancel_seen, cancel_node = measure_cancel(bench, max(3, args.repeats // 2))
+        cancel_seen, cancel_node = measure_cancel(bench, cancels)
         print(
             f"cancel -> stopped: {cancel_seen:.0f} ms seen in joint states (median), "
-            f"{cancel_node:.0f} ms cancel callback -> stop acknowledged (node)"
+            f"{cancel_node:.0f} ms cancel callback -> stop acknowledged (node)",
+            flush=True,
         )
+        gap = max_gap_ms(bench, first)
+        print(f"largest gap between joint states before any fault: {gap:.0f} ms", flush=True)
         reconnect = measure_reconnect(bench)
-        print(f"port back -> node operational: {reconnect:.2f} s")
+        print(f"port back -> node operational: {reconnect:.2f} s", flush=True)
         stall = measure_silent_stall(bench)
         print(f"a controller falls silent: joint states of the others stall {stall:.2f} s at most")
         faults = {}
         for kind in FAULTS:
             faults[kind] = try_fault(bench, kind)
-            print(f"fault {kind}: {faults[kind]}")
+            print(f"fault {kind}: {faults[kind]}", flush=True)
         alive = node.returncode is None
         print(f"driver_node still running: {alive}")
     finally:
         try:
+            if bench is not None:
+                bench.close()
             if ros is not None:
                 ros.close()
             if node is not None:
                 node.stop()
         finally:
             emulators.stop()
-    print(
-        json.dumps(
-            {
-                "joint_state_hz": round(hz, 2),
-                "move_latency_ms": round(latency, 1),
-                "move_latency_from_send_ms": round(latency_sent, 1),
-                "cancel_stop_ms": round(cancel_seen, 1),
-                "cancel_stop_command_ms": round(cancel_node, 1),
-                "reconnect_s": round(reconnect, 3),
-                "silent_controller_stall_s": round(stall, 2),
-                "faults": faults,
-                "node_alive": alive,
-            }
-        )
+    return {
+        "joint_state_hz": round(hz, 2),
+        "joint_state_max_gap_ms": round(gap, 1),
+        "move_latency_ms": round(latency, 1),
+        "move_latency_from_send_ms": round(latency_sent, 1),
+        "move_latency_from_send_p95_ms": round(latency_p95, 1),
+        "cancel_stop_ms": round(cancel_seen, 1),
+        "cancel_stop_command_ms": round(cancel_node, 1),
+        "reconnect_s": round(reconnect, 3),
+        "silent_controller_stall_s": round(stall, 2),
+        "faults": faults,
+        "node_alive": alive,
+    }
+
+
+def complete(run: dict) -> bool:
+    """A run that ended with its figures, every fault recovered and the node alive."""
+    return (
+        bool(run.get("node_alive"))
+        and set(run.get("faults", {})) == set(FAULTS)
+        and all(v == "recovered" for v in run["faults"].values())
     )
-    return 0
+
+
+def several(n: int, argv: list[str]) -> int:
+    """`n` measurements, each in a fresh process; the worst figures over them."""
+    runs: list[dict] = []
+    failures: list[str] = []
+    for k in range(1, n + 1):
+        proc = subprocess.run(
+            [sys.executable, __file__, *argv, "--runs", "1"],
+            capture_output=True,
+            text=True,
+            timeout=900,
+            check=False,
+        )
+        lines = proc.stdout.strip().splitlines()
+        try:
+            run = json.loads(lines[-1])
+        except (IndexError, json.JSONDecodeError):
+            tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+            failures.append(f"run {k}: exit {proc.returncode}: {tail}")
+            print(f"run {k}: FAILED (exit {proc.returncode}): {tail}", flush=True)
+            continue
+        runs.append(run)
+        if not complete(run):
+            failures.append(f"run {k}: {run.get('faults')} alive={run.get('node_alive')}")
+        figures = ", ".join(f"{key} {run[key]}" for key in WORST)
+        print(f"run {k}: {figures}", flush=True)
+    out: dict = {key: (WORST[key](r[key] for r in runs) if runs else None) for key in WORST}
+    out.update(
+        runs=n,
+        completed=sum(complete(r) for r in runs),
+        faults_recovered_in_every_run=len(runs) == n and all(complete(r) for r in runs),
+        failures=failures,
+    )
+    print(f"worst of {n} runs ({out['completed']} complete): " + ", ".join(
+        f"{key} {out[key]}" for key in WORST))  # fmt: skip
+    print(json.dumps(out))
+    return 0 if out["faults_recovered_in_every_run"] else 1
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=None, help="moves timed (default 20)")
+    parser.add_argument("--quick", action="store_true", help="2 moves, 2 cancels, 1 s of rate")
+    parser.add_argument("--runs", type=int, default=1, help="whole measurements, fresh processes")
+    args = parser.parse_args()
+    if args.runs > 1:
+        passed = ["--quick"] if args.quick else []
+        if args.repeats is not None:
+            passed += ["--repeats", str(args.repeats)]
+        return several(args.runs, passed)
+    repeats = args.repeats or (2 if args.quick else 20)
+    run = measure(repeats, 2 if args.quick else 5, 1.0 if args.quick else 3.0)
+    print(json.dumps(run))
+    return 0 if complete(run) else 1
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Benchmark: extended error model, predicted uncertainty and re-anchoring (issue 11).
+"""Benchmark: extended error model, predicted uncertainty and re-anchoring.
 
 For budget seeds 1-3 of the simulated bench's `bench` budget (xyt_sim truth; a warm
 bench), a classical sequence for the extended model (12 Θ × 25 points,
@@ -13,41 +13,27 @@ measure after +1 K (the budget's thermal terms), re-anchor with the designed pos
 
 Human lines first; the last line is one JSON object.
 
-    python benchmarks/extended_model.py
+    python benchmarks/extended_model.py [--quick]
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
-for _p in ("ros2_ws/src/xyt_core", "ros2_ws/src/xyt_sim", "ros2_ws/src/xyt_core/test"):
-    sys.path.insert(0, str(ROOT / _p))
-
-from sim_bench_data import (  # noqa: E402
-    CENTROID_SIGMA_PX,
-    SimBench,
-    bench,
-    scale_from_moves,
-    validate,
-    validation_targets,
-)
-from xyt_core.bench_time import BenchTiming  # noqa: E402
-from xyt_core.drift import design_reanchor, estimate_reanchor  # noqa: E402
-from xyt_core.extended_model import (  # noqa: E402
+from xyt_core.bench_time import BenchTiming
+from xyt_core.drift import design_reanchor, estimate_reanchor
+from xyt_core.extended_model import (
     ClassicalData,
     classical_extended_trajectory,
     select_model,
 )
-from xyt_core.identification import identify_classical  # noqa: E402
-from xyt_core.kinematics import joints_for_image_point  # noqa: E402
-from xyt_core.uncertainty import (  # noqa: E402
+from xyt_core.identification import identify_classical
+from xyt_core.kinematics import joints_for_image_point
+from xyt_core.uncertainty import (
     Repeatability,
     classical_covariance_with_scale,
     extended_image_covariance,
@@ -55,8 +41,16 @@ from xyt_core.uncertainty import (  # noqa: E402
     radial_sigma,
     scale_sigma,
 )
-from xyt_sim.budget import load_budget  # noqa: E402
-from xyt_sim.errors import realise  # noqa: E402
+from xyt_sim.budget import load_budget
+from xyt_sim.errors import realise
+from xyt_testing.sim_bench import (
+    CENTROID_SIGMA_PX,
+    SimBench,
+    bench,
+    scale_from_moves,
+    validate,
+    validation_targets,
+)
 
 COLD = {"thermal.warmup_k": 0.0, "thermal.room_amplitude_k": 0.0}
 WARM = {"thermal.warmup_k": 1.0, "thermal.room_amplitude_k": 0.0}
@@ -81,11 +75,19 @@ def _ratio(sim, cov_fn, joints_fn, targets, thetas, lam):
     return summary, predicted / measured
 
 
-def main() -> None:
-    out: dict = {"budget": "bench", "seeds": {}}
-    targets, thetas = validation_targets()
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--quick", action="store_true", help="budget seed 1 only, 2 x 2 image targets at 2 Θ"
+    )
+    args = parser.parse_args(argv)
+    out: dict = {"budget": "bench", "seeds": {}, "quick": args.quick}
+    if args.quick:
+        targets, thetas = validation_targets(n_side=2, thetas_deg=(15, 195))
+    else:
+        targets, thetas = validation_targets()
     rep = Repeatability()
-    for seed in (1, 2, 3):
+    for seed in (1,) if args.quick else (1, 2, 3):
         t0 = time.perf_counter()
         sim = bench(seed)
         (xr, yr, tr), sf, plain, model, seq_s = _calibrate(sim)

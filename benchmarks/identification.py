@@ -15,8 +15,10 @@ With n trials the ratio itself has a sampling spread of about 1/sqrt(2n)
 (0.07 at n = 100), shown as ± in the table: the default of 500 trials is what
 resolves "within 1.1× the bound".
 
-    python benchmarks/identification.py [--trials N] [--seed S]
+    python benchmarks/identification.py [--trials N] [--seed S] [--quick]
     python benchmarks/identification.py --size N [--cost polished|paper]
+
+--quick: 3 trials per method (the same code paths; the ratios then mean nothing).
 
 Prints tables, then as its last line one JSON object:
 {"self": {"paper_cost": {...}, "polished": {...}}, "classical": {...}}, each with
@@ -25,11 +27,12 @@ rmse_over_crb (per parameter), failures, median_s and trials.
 With --size, identifies one synthetic dataset of N measurements per method (self:
 N poses at the fixed point, Θ spread over the circle; classical: N measurements on
 the paper's five squares), each in a fresh subprocess, and prints per method one line
-``identify_<N/1000>k: {"method": ..., "s": ..., "peak_mb": ..., "base_mb": ...}``:
+``identify_<N/1000>k: {"method": ..., "s": ..., "peak_mb": ..., "base_mb": ...}`` and last
+one JSON object ``{"size": {method: that object}}``:
 s is the identification's wall time, peak_mb the subprocess's peak resident memory
 (getrusage ru_maxrss: interpreter, imports and data included), base_mb its peak
-just before the identification (data generated). Targets of issue 14 at N = 100 000: s <= 10,
-peak_mb <= 1024.
+just before the identification (data generated). Targets at N = 100 000 (a long bench session
+identified on a laptop): s <= 10, peak_mb <= 1024.
 """
 
 import os
@@ -42,12 +45,8 @@ import json  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ros2_ws/src/xyt_core"))
-
 from xyt_core.identification import (  # noqa: E402
     identify_classical,
     identify_self_calibration,
@@ -222,7 +221,10 @@ def main(argv=None):
     parser.add_argument("--size", type=int, help="time and peak memory at N measurements")
     parser.add_argument("--cost", choices=("polished", "paper"), default="polished")
     parser.add_argument("--one", nargs=3, metavar=("METHOD", "N", "COST"), help=argparse.SUPPRESS)
+    parser.add_argument("--quick", action="store_true", help="3 trials per method")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.trials = 3
     if args.one:
         method, n, cost = args.one
         print(json.dumps(size_one(method, int(n), cost)))
@@ -230,7 +232,7 @@ def main(argv=None):
     if args.size is not None:
         if args.size < 10:
             parser.error("--size must be >= 10")
-        size_benchmark(args.size, args.cost)
+        print(json.dumps({"size": size_benchmark(args.size, args.cost)}))
         return 0
     if args.trials < 2:
         parser.error("--trials must be >= 2")

@@ -1,4 +1,4 @@
-"""Benchmark: where a pose's time goes on the simulated graph, sequential vs pipelined (issue 13).
+"""Benchmark: where a pose's time goes on the simulated graph, sequential vs pipelined.
 
 Starts the simulated graph (sim_stage, sim_camera, vision_node, calibration_node),
 calibrates the scale (1 repetition), then runs the same classical sequence of
@@ -10,7 +10,7 @@ the next goal; means and maxima over the run, simulated ms), and BenchTiming's
 prediction of the same poses with `move_overhead_s` = 0, so the per-move latency the
 model misses is (bench_s - predicted) / moves.
 
-    python benchmarks/pose_latency.py [--time-scale 1.0] [--measurements 60]
+    python benchmarks/pose_latency.py [--time-scale 1.0] [--measurements 60] [--quick]
 
 The last line is one JSON object: per mode `bench_s`, `measurements`, `moves`,
 `per_measurement_s`, `latency` (name -> [mean_s, max_s, n]) and `overhead_per_move_s`.
@@ -51,15 +51,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--time-scale", type=float, default=1.0)
     parser.add_argument("--measurements", type=int, default=60)
     parser.add_argument("--workdir", type=Path, default=None)
+    parser.add_argument("--quick", action="store_true", help="6 measurements per mode")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.measurements = 6
 
+    from accuracy import set_parameter  # the one helper that sets a node parameter (a sibling)
     from rcl_interfaces.srv import SetParameters
     from xyt_calibration.self_calib import CalibrationClient, GoalFailed
     from xyt_calibration.sim_graph import SimGraph, graph_node
     from xyt_common.ros_domain import claim_domain_id
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from accuracy import set_parameter  # the one helper that sets a node parameter
 
     work = args.workdir or Path(tempfile.mkdtemp(prefix="xyt-pose-latency-"))
     params = {

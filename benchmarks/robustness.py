@@ -1,9 +1,9 @@
-"""Robustness of the graph to bad input and to a crash (issue 14).
+"""Robustness of the graph to bad input and to a crash.
 
 * bad_requests / answered / hangs: the corpora of `xyt_testing.bad_input` sent
   over DDS to calibration_node (every service and action, hostile data roots),
   to sim_stage and to driver_node on the controller emulators, plus the
-  malformed images of xyt_vision/test/test_bad_images.py to vision_node; a
+  malformed images of `xyt_testing.bad_input.BAD_FRAMES` to vision_node; a
   request unanswered within 30 s is a hang. ``refused`` counts the answers that
   are a refusal with a short reason where one was due; ``problems`` lists the rest.
 * node_deaths: nodes of the above that were not running at the end.
@@ -11,11 +11,14 @@
   calibration_node's data roots (the folder beside them, its HOME, /etc/passwd).
 * kill9: calibration_node killed (SIGKILL) at sample 6 of a 12-pose
   self-calibration; samples the CSV lost and seconds of messages the recovered
-  session bag lost (xyt_calibration/test/kill9_session.py).
+  session bag lost (`xyt_calibration.drills.kill9_session`).
 * identify_100k: benchmarks/identification.py's size_benchmark(100 000,
   "polished"): the slower method's seconds and the larger peak RSS.
 
-    source scripts/env.sh && python benchmarks/robustness.py
+    source scripts/env.sh && python benchmarks/robustness.py [--quick] [--no-kill9] [--no-size]
+
+`--quick`: every 10th request of each corpus, a 6-pose session killed at sample 3 and
+`identify_100k` at 10 000 measurements (its `n`): the same code paths.
 
 Last line: one JSON object.
 """
@@ -29,14 +32,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "ros2_ws/src/xyt_calibration/test"))
-sys.path.insert(0, str(ROOT / "ros2_ws/src/xyt_vision/test"))
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
-
-def _calibration(work: Path, ros) -> tuple:
-    from test_bad_input import killed_bag, start_node
+def _calibration(work: Path, ros, every: int = 1) -> tuple:
+    from xyt_calibration.drills import bad_input_node, killed_bag
     from xyt_interfaces.srv import GetCalibration
     from xyt_testing.bad_input import FileSnapshot, calibration_corpus, make_bad_files, send_all
 
@@ -45,12 +43,12 @@ def _calibration(work: Path, ros) -> tuple:
         [files.outside, files.home, files.store / "read-only"],
         [Path("/etc/passwd"), files.work / "victim.txt", files.work / "x.yaml"],
     )
-    node = start_node(files)
+    node = bad_input_node(files)
     try:
         ros.call(GetCalibration, "/xyt_calibration/get_calibration", GetCalibration.Request(), 60.0)
         corpus = calibration_corpus(files)
         send_all(ros, corpus["setup"])
-        tally = send_all(ros, corpus["bad"], timeout=30.0)
+        tally = send_all(ros, corpus["bad"][::every], timeout=30.0)
         ros.call(GetCalibration, "/xyt_calibration/get_calibration", GetCalibration.Request())
         alive = node.returncode is None
     finally:
@@ -58,7 +56,7 @@ def _calibration(work: Path, ros) -> tuple:
     return tally, alive, snapshot.changed()
 
 
-def _stage(ros, executable: str, params: dict | None = None):
+def _stage(ros, executable: str, params: dict | None = None, every: int = 1):
     from xyt_testing.bad_input import send_all, stage_corpus
     from xyt_testing.ros import NodeProcess
 
@@ -67,7 +65,7 @@ def _stage(ros, executable: str, params: dict | None = None):
         from xyt_interfaces.srv import GetControllerInfo
 
         ros.call(GetControllerInfo, "/xyt/controller_info", GetControllerInfo.Request(), 60.0)
-        tally = send_all(ros, stage_corpus(), timeout=30.0)
+        tally = send_all(ros, stage_corpus()[::every], timeout=30.0)
         ros.call(GetControllerInfo, "/xyt/controller_info", GetControllerInfo.Request())
         alive = node.returncode is None
     finally:
@@ -75,7 +73,7 @@ def _stage(ros, executable: str, params: dict | None = None):
     return tally, alive
 
 
-def _driver(ros):
+def _driver(ros, every: int = 1):
     from xyt_testing.ros import NodeProcess, wait_for
 
     link_dir = os.path.join(tempfile.gettempdir(), f"xyt-robust-{os.getpid()}")
@@ -88,22 +86,21 @@ def _driver(ros):
             "theta_port": os.path.join(link_dir, "mcs"),
             "command_timeout": 1.0,
         }
-        return _stage(ros, "driver_node", params)
+        return _stage(ros, "driver_node", params, every)
     finally:
         emulators.stop()
 
 
-def _vision(ros):
-    from test_bad_images import BAD_FRAMES
-    from test_vision_node import Exchange
-    from xyt_testing.bad_input import Tally
+def _vision(ros, every: int = 1):
+    from xyt_testing.bad_input import BAD_FRAMES, Tally
+    from xyt_testing.image_exchange import Exchange
     from xyt_testing.ros import NodeProcess
 
     node = NodeProcess("xyt_vision", "vision_node", params={"reliable": True})
     tally = Tally()
     try:
         exchange = Exchange(ros)
-        for label, fields in BAD_FRAMES.items():
+        for label, fields in list(BAD_FRAMES.items())[::every]:
             tally.sent += 1
             try:
                 c = exchange.ask(exchange.image(fields), timeout=30.0)
@@ -126,7 +123,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-kill9", action="store_true", help="skip the kill -9 session")
     parser.add_argument("--no-size", action="store_true", help="skip identify_100k")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="every 10th request of each corpus, a 6-pose kill -9, 10 000 measurements",
+    )
     args = parser.parse_args(argv)
+    every = 10 if args.quick else 1
 
     from xyt_common.ros_domain import claim_domain_id
 
@@ -140,13 +143,13 @@ def main(argv: list[str] | None = None) -> int:
         total, deaths = Tally(), 0
         ros = RosHarness("robustness_benchmark")
         try:
-            tally, alive, outside = _calibration(work, ros)
+            tally, alive, outside = _calibration(work, ros, every)
             print(f"calibration_node: {tally.sent} sent, {tally.refused} refused", flush=True)
             total.add(tally)
             deaths += not alive
-            for name, run in (("sim_stage", lambda: _stage(ros, "sim_stage")),
-                              ("driver_node", lambda: _driver(ros)),
-                              ("vision_node", lambda: _vision(ros))):  # fmt: skip
+            for name, run in (("sim_stage", lambda: _stage(ros, "sim_stage", every=every)),
+                              ("driver_node", lambda: _driver(ros, every)),
+                              ("vision_node", lambda: _vision(ros, every))):  # fmt: skip
                 tally, alive = run()
                 print(f"{name}: {tally.sent} sent, {tally.refused} refused", flush=True)
                 total.add(tally)
@@ -163,9 +166,10 @@ def main(argv: list[str] | None = None) -> int:
             problems=total.problems[:10],
         )
         if not args.no_kill9:
-            from kill9_session import kill9_session
+            from xyt_calibration.drills import kill9_session
 
-            k = kill9_session(work / "kill9", poses=12, kill_at=6)
+            poses, kill_at = (6, 3) if args.quick else (12, 6)
+            k = kill9_session(work / "kill9", poses=poses, kill_at=kill_at)
             print(f"kill9: {json.dumps(k)}", flush=True)
             out["kill9"] = {
                 "csv_samples_lost": k["csv_samples_lost"],
@@ -175,12 +179,14 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_size:
         from identification import size_benchmark
 
-        res = size_benchmark(100_000, "polished")
+        n = 10_000 if args.quick else 100_000
+        res = size_benchmark(n, "polished")
         ok = [r for r in res.values() if "s" in r]
         out["identify_100k"] = {
             "s": max(r["s"] for r in ok) if ok else None,
             "peak_mb": max(r["peak_mb"] for r in ok) if ok else None,
             "methods": sorted(res),
+            "n": n,
         }
     print(json.dumps(out), flush=True)
     return 0

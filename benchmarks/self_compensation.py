@@ -1,8 +1,8 @@
-"""Benchmark: the self model's plain and compensated validation, ROS-free (issue 11).
+"""Benchmark: the self model's plain and compensated validation, ROS-free.
 
 accuracy.py's protocol (scale, self-calibration, classical, ISO 9283 of both models, then
 error_model "extended", a second classical calibration and both validations again) run
-on xyt_core's session runs against ``sim_bench_data.SimRig`` (xyt_sim's physics on the
+on xyt_core's session runs against ``xyt_testing.sim_bench.SimRig`` (xyt_sim's physics on the
 `bench` budget, a clock for its thermal terms) in a few minutes instead of a graph's
 twenty, for budget seeds 1-3. Per seed and model: AP/RP [µm] and predicted_over_measured
 (accuracy.py's definition). The simulated clock advances by SimRig's nominal times, not
@@ -10,7 +10,10 @@ by a graph's latencies, so the thermal state at each step differs from accuracy.
 
 Human lines first; the last line is one JSON object.
 
-    python benchmarks/self_compensation.py [--full] [--seeds 1 2 3] [--noise-seeds K]
+    python benchmarks/self_compensation.py [--full | --quick] [--seeds 1 2 3] [--noise-seeds K]
+
+--quick: budget seed 1 only, 12 poses at 30°, 150 measurements, 3 cycles (the same code
+paths).
 
 With --noise-seeds K each budget seed is run K times with fresh repeatability and centroid
 noise, and the mean RP difference (compensated − plain) is printed with its standard error.
@@ -30,20 +33,14 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
-for _p in ("ros2_ws/src/xyt_core", "ros2_ws/src/xyt_sim", "ros2_ws/src/xyt_core/test"):
-    sys.path.insert(0, str(ROOT / _p))
-
-from sim_bench_data import CENTROID_SIGMA_PX, SimRig, bench  # noqa: E402
-from xyt_core.calibration_store import CalibrationStore  # noqa: E402
-from xyt_core.session import (  # noqa: E402
+from xyt_core.calibration_store import CalibrationStore
+from xyt_core.session import (
     CalibrationSession,
     CalibrationState,
     IdentificationRunner,
     SessionSettings,
 )
-from xyt_core.session_runs import (  # noqa: E402
+from xyt_core.session_runs import (
     ClassicalRequest,
     ScaleRequest,
     SelfRequest,
@@ -53,6 +50,7 @@ from xyt_core.session_runs import (  # noqa: E402
     run_self,
     run_validate,
 )
+from xyt_testing.sim_bench import CENTROID_SIGMA_PX, SimRig, bench
 
 
 def predicted_over_measured(summary) -> float:
@@ -65,9 +63,13 @@ def predicted_over_measured(summary) -> float:
     return float(predicted / (math.sqrt(err2.mean()) * per_unit))
 
 
+#: poses, Θ step [deg], classical measurements, validation cycles
+SIZES = {"full": (72, 5.0, 1081, 30), "default": (24, 15.0, 300, 5), "quick": (12, 30.0, 150, 3)}
+
+
 def run_seed(
     seed: int,
-    full: bool,
+    size: str,
     workdir: Path,
     noise_seed: int | None = None,
     centroid_sigma_px: float = CENTROID_SIGMA_PX,
@@ -91,7 +93,7 @@ def run_seed(
         )  # fmt: skip
         return session.run(fn, req)
 
-    poses, step, measurements, cycles = (72, 5.0, 1081, 30) if full else (24, 15.0, 300, 5)
+    poses, step, measurements, cycles = SIZES[size]
     run("scale", run_scale, ScaleRequest(apply=True))
     run("self", run_self, SelfRequest(poses=poses, theta_step=math.radians(step), apply=True))
     run("classical", run_classical, ClassicalRequest(measurements=measurements))
@@ -99,7 +101,7 @@ def run_seed(
     for label in ("plain", "compensated"):
         if label == "compensated":
             settings["s"] = dataclasses.replace(settings["s"], error_model="extended")
-            run("classical", run_classical, ClassicalRequest(measurements=300))
+            run("classical", run_classical, ClassicalRequest(measurements=min(300, measurements)))
         for model in ("self", "classical"):
             s = run("validate", run_validate, ValidateRequest(model=model, cycles=cycles)).summary
             out[f"{label}.{model}"] = {
@@ -110,7 +112,7 @@ def run_seed(
     return out
 
 
-def noise_study(seeds: list[int], full: bool, draws: int, centroid_sigma_px: float) -> int:
+def noise_study(seeds: list[int], size: str, draws: int, centroid_sigma_px: float) -> int:
     """RP compensated − plain over `draws` noise draws per budget seed: is a difference of
     one run (RP of 30 cycles is ±7 %) a bias of the compensation or the draw?"""
     study: dict[str, dict[str, float]] = {}
@@ -118,7 +120,7 @@ def noise_study(seeds: list[int], full: bool, draws: int, centroid_sigma_px: flo
         runs = []
         for k in range(draws):
             with tempfile.TemporaryDirectory(prefix="xyt-self-comp-") as tmp:
-                runs.append(run_seed(seed, full, Path(tmp), 1000 * seed + k, centroid_sigma_px))
+                runs.append(run_seed(seed, size, Path(tmp), 1000 * seed + k, centroid_sigma_px))
         for model in ("self", "classical"):
             d = np.array([r[f"compensated.{model}"]["RP_um"] - r[f"plain.{model}"]["RP_um"]
                           for r in runs])  # fmt: skip
@@ -141,7 +143,7 @@ def noise_study(seeds: list[int], full: bool, draws: int, centroid_sigma_px: flo
                 f"{got['predicted_over_measured_mean']:.2f}",
                 flush=True,
             )
-    print(json.dumps({"full": full, "noise_draws": draws, "study": study}))
+    print(json.dumps({"full": size == "full", "noise_draws": draws, "study": study}))
     return 0
 
 
@@ -159,14 +161,19 @@ def main(argv: list[str] | None = None) -> int:
         "--centroid-sigma", type=float, default=CENTROID_SIGMA_PX, metavar="PX",
         help="SimRig's centroid noise per image axis [px]",
     )  # fmt: skip
+    parser.add_argument(
+        "--quick", action="store_true", help="budget seed 1: 12 poses, 150 measurements, 3 cycles"
+    )
     args = parser.parse_args(argv)
+    size = "full" if args.full else "quick" if args.quick else "default"
+    seeds = [1] if args.quick else args.seeds
     if args.noise_seeds:
-        return noise_study(args.seeds, args.full, args.noise_seeds, args.centroid_sigma)
+        return noise_study(seeds, size, args.noise_seeds, args.centroid_sigma)
     results = {}
-    for seed in args.seeds:
+    for seed in seeds:
         with tempfile.TemporaryDirectory(prefix="xyt-self-comp-") as tmp:
             results[seed] = got = run_seed(
-                seed, args.full, Path(tmp), centroid_sigma_px=args.centroid_sigma
+                seed, size, Path(tmp), centroid_sigma_px=args.centroid_sigma
             )
         for key, v in got.items():
             print(
@@ -174,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"predicted/measured {v['predicted_over_measured']:.2f}",
                 flush=True,
             )
-    print(json.dumps({"full": args.full, "results": results}))
+    print(json.dumps({"full": args.full, "quick": args.quick, "results": results}))
     return 0
 
 

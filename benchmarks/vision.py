@@ -8,7 +8,7 @@ Prints human-readable lines, then as its last line one JSON object:
   latency_ms     image published -> centroid received through the ROS graph, median
                  (null when the ROS workspace is not available)
 
-Usage: python benchmarks/vision.py [--frames N] [--seed S] [--no-ros]
+Usage: python benchmarks/vision.py [--frames N] [--seed S] [--no-ros] [--quick]
 (latency needs the workspace: source scripts/env.sh first)
 """
 
@@ -29,10 +29,6 @@ from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "xyt_vision"))
-
 from xyt_vision.centroid import find_sphere  # noqa: E402
 from xyt_vision.render import MicroscopeRenderer  # noqa: E402
 
@@ -188,7 +184,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=2024)
     ap.add_argument("--no-ros", action="store_true", help="skip the ROS latency measurement")
     ap.add_argument("--latency-frames", type=int, default=50)
+    ap.add_argument("--quick", action="store_true", help="20 frames, 5 through ROS, short rates")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.frames, args.latency_frames = 20, 5
     cv2.setNumThreads(1)
 
     p = precision(args.frames, args.seed)
@@ -205,12 +204,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"refined / binary precision gain: {p['binary_rms'] / p['edge_rms']:.1f}x")
     # one core: OpenCV and BLAS single-threaded; rates per CPU second of this process, so
     # that other work on a shared machine does not count (wall-clock rate shown beside)
-    fps, fps_wall = throughput(p["images"])
+    fps, fps_wall = throughput(p["images"], 0.5 if args.quick else 2.0)
     print(
         f"find_sphere: {fps:.0f} frames/s on one core ({1e3 / fps:.2f} ms CPU/frame; "
         f"{fps_wall:.0f} frames/s wall clock)"
     )
-    rfps, rfps_wall = render_rate()
+    rfps, rfps_wall = render_rate(0.3 if args.quick else 1.0)
     print(f"renderer: {rfps:.0f} frames/s on one core ({rfps_wall:.0f} frames/s wall clock)")
     measured = None if args.no_ros else ros_latency_ms(args.latency_frames)
     latency = None

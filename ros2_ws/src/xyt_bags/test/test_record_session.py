@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -293,3 +294,42 @@ def test_records_a_topic_found_on_the_graph(ros, recorder_node, tmp_path):
     with BagReader(tmp_path / "b") as reader:
         (m,) = list(reader.messages())
     assert m.msgtype == "std_msgs/msg/String" and m.message.data == "hello"
+
+
+def test_a_live_session_records_every_frame_and_joint_state(ros, tmp_path):
+    """A camera (reliable, depth 2, as sim_camera) at 10 fps and joint states at 50 Hz for
+    3 s, both up before record_session (its own process): nothing is lost or dropped."""
+    from rclpy.duration import Duration
+
+    camera = ros.node.create_publisher(Image, "/camera/image_raw", QoSProfile(depth=2))
+    joints = ros.node.create_publisher(JointState, "/xyt/joint_states", QoSProfile(depth=10))
+    path = tmp_path / "live"
+    args = ["-o", str(path), "--images", "--topics", "/xyt/joint_states"]
+    proc = NodeProcess("xyt_bags", "record_session", args, log_dir=tmp_path)
+    frames = [image(k) for k in range(3)]
+    state = joint_states()[0]
+    try:
+        wait_for(
+            lambda: camera.get_subscription_count() and joints.get_subscription_count(),
+            60,
+            "record_session subscribed to both topics",
+        )
+        pace = threading.Event()  # a stream's own clock, not a wait for an event
+        start = time.monotonic()
+        for k in range(150):  # 3 s at 50 Hz, a frame every fifth
+            pace.wait(max(0.0, start + 0.02 * k - time.monotonic()))
+            joints.publish(state)
+            if k % 5 == 0:
+                camera.publish(frames[k // 5 % len(frames)])
+        for pub in (camera, joints):
+            assert pub.wait_for_all_acked(Duration(seconds=30))
+    finally:
+        code = proc.stop()
+    out = proc.output()
+    assert code == 0, out
+    assert "/camera/image_raw: 30/30 written" in out, out
+    assert "/xyt/joint_states: 150/150 written" in out, out
+    assert "lost in transport" not in out and "dropped" not in out, out
+    with BagReader(path) as reader:
+        assert reader.topics["/camera/image_raw"].message_count == 30
+        assert reader.topics["/xyt/joint_states"].message_count == 150

@@ -24,10 +24,12 @@ Embedding in a node (the calibration node records its sequences)::
     ...
     report = recorder.stop()  # closes the bag; report.dropped, report.summary()
 
-The node must be spun by an executor (callbacks run there). QoS of each
-subscription follows rosbag2's recorder: adapted to the publishers present at
-start (reliable only if all are, transient-local only if all are), else the
-topic's profile in `xyt_bags.bag.SESSION_TOPICS`. The offered QoS
+The node must be spun by an executor (callbacks run there). A topic is subscribed
+to once it has a publisher (looked for every 0.1 s), with the QoS rosbag2's recorder
+requests: adapted to the publishers present then (reliable only if all are,
+transient-local only if all are); so a reliable camera that comes up after the
+recorder is still recorded reliably. A reliable subscription keeps all its samples
+(`_subscription_qos`): nothing is lost on the way. The offered QoS
 profiles and type hash written into the bag are those the graph reports for the
 topic's publishers when its first message arrives.
 """
@@ -86,6 +88,7 @@ __all__ = [
 IMAGE_TOPIC = "/camera/image_raw"
 DEFAULT_TOPICS: tuple[str, ...] = tuple(t for t, s in SESSION_TOPICS.items() if not s.optional)
 BULK_BYTES = 64 * 1024  # messages larger than this count against the byte budget
+SUBSCRIBE_PERIOD_S = 0.1  # [s] how often topics without a subscription yet are looked for
 
 
 @dataclass
@@ -153,7 +156,16 @@ class RecordingReport:
 
 
 def _subscription_qos(node: Node, topic: str, depth: int) -> QoSProfile:
-    """rosbag2's recorder rule: request what every current publisher offers."""
+    """rosbag2's recorder rule: request what every current publisher offers.
+
+    A reliable subscription keeps all (`depth` is for best effort only): with keep-last,
+    the middleware overwrote samples in the subscription's history whenever a burst
+    outran the executor (28 of 150 1024 x 768 frames offered as fast as the player could
+    publish them), on a topic whose publisher had delivered them reliably. Keep-all
+    holds them, and when its resource limits are reached it stops acknowledging, so that
+    the publisher sends them again: a reliable recording loses nothing the publisher
+    still holds.
+    """
     offers, _ = offered_qos_profiles(node, topic)
     if not offers:
         default = SESSION_TOPICS.get(topic)
@@ -161,7 +173,7 @@ def _subscription_qos(node: Node, topic: str, depth: int) -> QoSProfile:
     reliable = all(q.reliability == QosReliability.RELIABLE for q in offers)
     latched = all(q.durability == QosDurability.TRANSIENT_LOCAL for q in offers)
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
+        history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST,
         depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
@@ -269,7 +281,7 @@ class SessionRecorder:
         self._subscribe_known()
         if any(not t.subscription for t in self._topics.values()):
             self._timer = self.node.create_timer(
-                0.5, self._subscribe_known, callback_group=self._group
+                SUBSCRIBE_PERIOD_S, self._subscribe_known, callback_group=self._group
             )
         return self
 
@@ -371,6 +383,11 @@ class SessionRecorder:
         graph: dict[str, list[str]] | None = None
         for t in self._topics.values():
             if t.subscription is not None:
+                continue
+            if self.node.count_publishers(t.name) == 0:
+                # nothing to record yet, and the QoS to request is that of the publishers:
+                # a subscription made now would fall back to the topic's default (best
+                # effort for images) and stay best effort for a reliable camera found later
                 continue
             if not t.msgtype:
                 if graph is None:
