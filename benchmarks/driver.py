@@ -14,7 +14,9 @@ process's own action and service traffic.
   state received that shows motion; median of several moves. The node starts
   the move before its goal response reaches us, so this can be near 0;
   move_latency_from_send_ms (median) and move_latency_from_send_p95_ms count
-  from the goal request instead.
+  from the goal request instead; move_latency_to_stamp_ms (median) from the goal
+  request to the stamp of that joint state (the node's sampling time: the node's
+  share, without the joint state's delivery here).
 * cancel_stop_ms: cancel request sent → the stage stopped, i.e. the stamp of the
   first joint state from which on X stays where the canceled goal's result says
   it stopped (within STOPPED_M; stamps are the node's sampling times, one poll
@@ -75,6 +77,7 @@ WORST = {
     "move_latency_ms": max,
     "move_latency_from_send_ms": max,
     "move_latency_from_send_p95_ms": max,
+    "move_latency_to_stamp_ms": max,
     "cancel_stop_ms": max,
     "cancel_stop_command_ms": max,
     "reconnect_s": max,
@@ -146,14 +149,14 @@ class Bench:
     def info(self) -> GetControllerInfo.Response:
         return self.ros.call(GetControllerInfo, "/xyt/controller_info", GetControllerInfo.Request())
 
-    def wait_motion(self, start: tuple[float, ...], index: int) -> float:
-        """Arrival time of the first joint state, from `index` on, away from `start`."""
+    def wait_motion(self, start: tuple[float, ...], index: int) -> tuple[float, float]:
+        """(arrival time, stamp) of the first joint state, from `index` on, away from `start`."""
 
-        def moved() -> float | None:
+        def moved() -> tuple[float, float] | None:
             for arrived, msg in self.since(index):
                 if len(msg.name) == 3:
                     if max(abs(p - s) for p, s in zip(msg.position, start, strict=True)) > 1e-7:
-                        return arrived
+                        return arrived, stamp(msg)
             return None
 
         return wait_for(moved, 30, "motion")
@@ -175,9 +178,11 @@ def measure_rate(bench: Bench, seconds: float) -> float:
     return (len(msgs) - 1) / (stamp(msgs[-1]) - stamp(msgs[0]))
 
 
-def measure_move_latency(bench: Bench, repeats: int) -> tuple[float, float, float]:
-    """(accepted → motion median, sent → motion median, sent → motion p95) [ms]."""
-    from_accept, from_send = [], []
+def measure_move_latency(bench: Bench, repeats: int) -> tuple[float, float, float, float]:
+    """Medians (accepted → motion, sent → motion), sent → motion p95, and sent → the stamp
+    of the joint state that shows motion (the node's sampling time, without the delivery
+    of the joint state to this process) median [ms]."""
+    from_accept, from_send, to_stamp = [], [], []
     for _ in range(repeats):
         start = bench.position()
         index = len(bench.arrivals)
@@ -185,12 +190,18 @@ def measure_move_latency(bench: Bench, repeats: int) -> tuple[float, float, floa
         handle = bench.send(far(start, 3e-4))
         accepted = time.time()
         assert handle.accepted
-        moved = bench.wait_motion(start, index)
+        moved, sampled = bench.wait_motion(start, index)
         from_accept.append(max(0.0, moved - accepted) * 1e3)  # motion may show before the reply
         from_send.append((moved - sent) * 1e3)
+        to_stamp.append((sampled - sent) * 1e3)
         res = bench.ros.result(handle, timeout=60)
         assert res.status == GoalStatus.STATUS_SUCCEEDED, res.result.message
-    return statistics.median(from_accept), statistics.median(from_send), p95(from_send)
+    return (
+        statistics.median(from_accept),
+        statistics.median(from_send),
+        p95(from_send),
+        statistics.median(to_stamp),
+    )
 
 
 def stopped_at(msgs: list[JointState], final: float) -> JointState:
@@ -333,10 +344,11 @@ def measure(repeats: int, cancels: int, window: float) -> dict:
         first = len(bench.arrivals)
         hz = measure_rate(bench, window)
         print(f"joint states: {hz:.1f} Hz (target 50)", flush=True)
-        latency, latency_sent, latency_p95 = measure_move_latency(bench, repeats)
+        latency, latency_sent, latency_p95, latency_stamp = measure_move_latency(bench, repeats)
         print(
             f"move latency -> motion in joint states: {latency:.0f} ms from goal accepted, "
-            f"{latency_sent:.0f} ms from goal sent (medians; p95 {latency_p95:.0f} ms)",
+            f"{latency_sent:.0f} ms from goal sent (medians; p95 {latency_p95:.0f} ms); "
+            f"sampled by the node {latency_stamp:.0f} ms after the goal was sent (median)",
             flush=True,
         )
         cancel_seen, cancel_node = measure_cancel(bench, cancels)
@@ -373,6 +385,7 @@ def measure(repeats: int, cancels: int, window: float) -> dict:
         "move_latency_ms": round(latency, 1),
         "move_latency_from_send_ms": round(latency_sent, 1),
         "move_latency_from_send_p95_ms": round(latency_p95, 1),
+        "move_latency_to_stamp_ms": round(latency_stamp, 1),
         "cancel_stop_ms": round(cancel_seen, 1),
         "cancel_stop_command_ms": round(cancel_node, 1),
         "reconnect_s": round(reconnect, 3),

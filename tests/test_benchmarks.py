@@ -102,7 +102,7 @@ BENCHMARKS: dict[str, Row] = {
     ),
     "design": Row(
         ("--quick",),
-        {"self": dict, "classical": dict, "targets": dict},
+        {"quick": bool, "self": dict, "classical": dict, "targets": dict},
         ros=False,
     ),
     "driver": Row(
@@ -113,6 +113,7 @@ BENCHMARKS: dict[str, Row] = {
             "move_latency_ms": NUMBER,
             "move_latency_from_send_ms": NUMBER,
             "move_latency_from_send_p95_ms": NUMBER,
+            "move_latency_to_stamp_ms": NUMBER,
             "cancel_stop_ms": NUMBER,
             "cancel_stop_command_ms": NUMBER,
             "reconnect_s": NUMBER,
@@ -124,12 +125,12 @@ BENCHMARKS: dict[str, Row] = {
     ),
     "extended_model": Row(
         ("--quick",),
-        {"seeds": dict, "lambda": dict, "drift": dict},
+        {"budget": str, "seeds": dict, "quick": bool, "targets_met": dict},
         ros=False,
     ),
     "identification": Row(
         ("--quick",),
-        {"self": dict, "classical": dict, "size": dict},
+        {"self": dict, "classical": dict},
         ros=False,
     ),
     "pose_latency": Row(
@@ -154,7 +155,7 @@ BENCHMARKS: dict[str, Row] = {
     ),
     "self_compensation": Row(
         ("--quick",),
-        {"full": bool, "results": dict},
+        {"full": bool, "quick": bool, "results": dict},
         ros=False,
     ),
     "vision": Row(
