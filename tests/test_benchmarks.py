@@ -73,6 +73,7 @@ BENCHMARKS: dict[str, Row] = {
             "record_lost_in_transport": int,
             "record_received": int,
             "record_offered": int,
+            "record_fps": NUMBER,
             "writer_mb_s": NUMBER,
             "loss_free_fps": NUMBER,
             "rate_sweep": dict,

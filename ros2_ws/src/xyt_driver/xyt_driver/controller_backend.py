@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from xyt_driver.axes import AxisError
 from xyt_driver.motion import BackendError, JointInfo, JointReading, WallClock
@@ -29,6 +29,10 @@ class ControllerStageBackend:
 
     def __init__(self, stage: Stage, *, poll_period: float | None = None) -> None:
         self.clock = WallClock()
+        #: called once a move's, a reference's or a stop's commands went out (the node
+        #: then samples at once, so that its joint states show the change without
+        #: waiting for the next poll period)
+        self.changed: Callable[[], None] | None = None
         self.poll_period = poll_period or 1.0 / stage.config["publish_rate"]
         self._sampling = threading.Lock()  # one sampling of the ports at a time
         self._cache: tuple[JointReading, bool] | None = None  # reading, with status
@@ -90,6 +94,8 @@ class ControllerStageBackend:
             self.stage.move(targets)
         except AxisError as exc:
             raise _backend_error(exc) from exc
+        finally:
+            self._changed()
 
     def move_timeout(
         self, start: Sequence[float | None], targets: tuple[float, float, float]
@@ -99,7 +105,10 @@ class ControllerStageBackend:
         return self.stage.travel_time(begin, targets) + self.stage.config["move_timeout_margin"]
 
     def stop(self) -> list[str]:
-        return self.stage.stop_all()
+        try:
+            return self.stage.stop_all()
+        finally:
+            self._changed()
 
     def start_reference(self, which: Sequence[bool]) -> None:
         self._restart()
@@ -113,6 +122,10 @@ class ControllerStageBackend:
             return self.stage.poll_referenced(list(which))
         except AxisError as exc:
             raise _backend_error(exc) from exc
+
+    def _changed(self) -> None:
+        if self.changed is not None:
+            self.changed()
 
     def _restart(self) -> None:
         """A new motion: forget the last fault and every reading from before it."""

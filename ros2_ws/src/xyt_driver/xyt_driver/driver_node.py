@@ -81,8 +81,10 @@ class DriverNode(LifecycleNode):
         self.config = DriverConfig.from_parameters(
             {name: self.get_parameter(name).value for name in PARAMETERS}
         )
+        self._poll_now = threading.Event()  # a move or a stop went out: sample at once
         # unopened until configure (which attaches a fresh one): joints and ports to report
         self.backend = ControllerStageBackend(Stage(self.config, log=self._log))
+        self.backend.changed = self._poll_now.set
         self.motion = MotionController(
             self.backend,
             default_timeout=self.config["default_timeout"],
@@ -101,12 +103,19 @@ class DriverNode(LifecycleNode):
         self._rate_window = (time.monotonic(), 0)
         self._rate = 0.0
 
-        io_group = MutuallyExclusiveCallbackGroup()  # serial polling: one cycle at a time
         connect_group = MutuallyExclusiveCallbackGroup()  # retries never hold up the polling
         group = ReentrantCallbackGroup()
         self._joint_pub = self.create_publisher(JointState, "/xyt/joint_states", 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(1.0 / self.config["publish_rate"], self._poll, callback_group=io_group)
+        # The serial polling runs on a thread of its own, on a fixed schedule: as an
+        # executor timer, each cycle waited for the multi-threaded executor (its wait
+        # set rebuilt for every entity of this node, rclpy_fixes.SideNode) and for the
+        # GIL its threads held, so the joint states sagged and the motion thread's
+        # serial replies came late.
+        self._poll_stop = threading.Event()
+        self._poll_thread = threading.Thread(
+            target=self._poll_loop, name="joint-states", daemon=True
+        )
         self.create_timer(
             min(0.1, self.config["reconnect_period"]), self._reconnect, callback_group=connect_group
         )
@@ -119,6 +128,7 @@ class DriverNode(LifecycleNode):
             callback_group=group,
         )
         guard_lifecycle_transitions(self)
+        self._poll_thread.start()
         if self.config["autostart"]:
             self.trigger_configure()
             self.trigger_activate()
@@ -194,6 +204,33 @@ class DriverNode(LifecycleNode):
         )
 
     # -- polling and joint states -----------------------------------------------
+
+    def _poll_loop(self) -> None:
+        """Poll every 1 / publish_rate s on the monotonic clock until `_stop_polling`.
+
+        A cycle that overran its period starts the next one at once, but a late
+        schedule is not caught up in a burst: it restarts from now. When a move's or a
+        stop's commands went out (`backend.changed`), the next cycle starts at once and
+        the schedule restarts from it: the joint states show a move's start and a
+        stop's position within one sampling, not up to a period later.
+        """
+        period = 1.0 / self.config["publish_rate"]
+        due = time.monotonic()
+        while not self._poll_stop.is_set():
+            self._poll()
+            due += period
+            now = time.monotonic()
+            if due < now - period:
+                due = now
+            if self._poll_now.wait(max(0.0, due - now)):
+                self._poll_now.clear()
+                due = time.monotonic()
+
+    def _stop_polling(self) -> None:
+        self._poll_stop.set()
+        self._poll_now.set()
+        if self._poll_thread.is_alive() and self._poll_thread is not threading.current_thread():
+            self._poll_thread.join(timeout=5.0)
 
     def _poll(self) -> None:
         try:
@@ -307,11 +344,25 @@ class DriverNode(LifecycleNode):
 
     def shutdown(self) -> None:
         """Stop the stages, end a running goal and close the ports (the process is ending)."""
+        self._stop_polling()
         self._stand_down("driver_node exiting")
+
+    def destroy_node(self) -> None:
+        self._stop_polling()
+        super().destroy_node()
+
+
+#: [s] the interpreter's GIL switch interval in the driver (Python's default: 5 ms). Each
+#: serial exchange releases the GIL while it waits for the reply and must take it back
+#: after; with the default, a thread that holds it (the executor building its wait set)
+#: kept the polling or the motion thread waiting up to 5 ms per exchange, and a cycle has
+#: 3 to 6 of them.
+GIL_SWITCH_INTERVAL_S = 0.0005
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the driver (parameters: driver_config.PARAMETERS or config/driver.yaml)."""
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     return run_node(
         NODE_NAME,
         "Driver of the XYTheta stages (PI C-863 X, Y; SmarAct MCS Theta). "
