@@ -55,6 +55,7 @@ class PlaybackReport:
     lateness_ms: tuple[float, ...] = ()  # publish time - scheduled time, per message
     clock_messages: int = 0
     stopped: bool = False  # interrupted before the end
+    unacknowledged: tuple[str, ...] = ()  # reliable topics a subscriber had not all of at exit
 
     @property
     def total(self) -> int:
@@ -72,6 +73,11 @@ class PlaybackReport:
             lines.append(f"  {CLOCK_TOPIC}: {self.clock_messages}")
         if self.stopped:
             lines.append("  (stopped before the end)")
+        if self.unacknowledged:
+            lines.append(
+                "WARNING: not every message was acknowledged by every subscriber of "
+                + ", ".join(self.unacknowledged)
+            )
         return "\n".join(lines)
 
 
@@ -82,7 +88,8 @@ class SessionPlayer:
     skip. topics: topics to play (default all; with `clock`, a recorded /clock is
     not replayed). clock: publish /clock from the bag's time, `clock_hz` times a
     second and just before every message. depth: keep-last depth offered for
-    volatile topics whose recorded depth is unknown.
+    volatile topics whose recorded depth is unknown. ack_timeout: how long [s, wall]
+    `play` waits at the end for reliable subscribers to acknowledge every message.
     """
 
     def __init__(
@@ -97,6 +104,7 @@ class SessionPlayer:
         clock: bool = False,
         clock_hz: float = 40.0,
         depth: int = 100,
+        ack_timeout: float = 60.0,
     ) -> None:
         if not (rate > 0.0):
             raise ValueError(f"rate must be > 0, got {rate}")
@@ -107,6 +115,7 @@ class SessionPlayer:
         self.node = node
         self.path = Path(path)
         self.rate = float(rate)
+        self.ack_timeout = float(ack_timeout)
         self.loop = loop
         self.clock = clock
         self.clock_period_ns = int(1e9 / clock_hz) if clock else 0
@@ -243,11 +252,18 @@ class SessionPlayer:
             if not self.loop or halted():
                 stopped = stopped or halted()
                 break
-        for topic, pub in self.publishers.items():  # let reliable subscribers get the tail
+        # Reliable subscribers get the tail: a publisher destroyed before they acknowledged
+        # loses what they had not yet received (a burst of 1024 x 768 frames takes seconds
+        # to deliver on a loaded machine; 2 s here lost 110 of 150 in a recording).
+        unacked = []
+        deadline = time.monotonic() + self.ack_timeout
+        for topic, pub in self.publishers.items():
             if published.get(topic):
+                left = max(0.0, deadline - time.monotonic())
                 try:
-                    pub.wait_for_all_acked(Duration(seconds=2.0))
-                except Exception:  # noqa: BLE001 - best effort publishers, shutdown
+                    if not pub.wait_for_all_acked(Duration(seconds=left)):
+                        unacked.append(topic)
+                except Exception:  # noqa: BLE001 - shutdown
                     pass
         return PlaybackReport(
             published=published,
@@ -256,6 +272,7 @@ class SessionPlayer:
             lateness_ms=tuple(lateness),
             clock_messages=clock_count,
             stopped=stopped,
+            unacknowledged=tuple(unacked),
         )
 
 
@@ -298,6 +315,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--depth", type=int, default=100, help="keep-last depth offered for volatile topics"
     )
+    p.add_argument(
+        "--ack-timeout",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="at the end, wait up to S seconds for reliable subscribers to acknowledge all",
+    )
     return p
 
 
@@ -318,6 +342,7 @@ def main(argv: list[str] | None = None) -> int:
             clock=args.clock is not None,
             clock_hz=args.clock or 40.0,
             depth=args.depth,
+            ack_timeout=args.ack_timeout,
         )
     except (BagError, ValueError) as exc:
         print(f"replay_session: {exc}", file=sys.stderr)

@@ -18,7 +18,7 @@ pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts
 
 from action_msgs.msg import GoalStatus  # noqa: E402
 from interface_suite import *  # noqa: E402, F403 - the shared interface tests
-from interface_suite import Backend, latest, offset, position, send, wait_motion  # noqa: E402
+from interface_suite import Backend, latest, offset, position, send, stamp, wait_motion  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from xyt_driver.emulators.faults import send_control  # noqa: E402
 from xyt_interfaces.action import Reference  # noqa: E402
@@ -139,7 +139,13 @@ def test_moves_are_refused_until_referenced(backend):
     assert "not referenced: stage_x_joint" in refused.result.message
     res = backend.ros.result(backend.reference(x=True, y=False, theta=False))
     assert res.status == GoalStatus.STATUS_SUCCEEDED and list(res.result.referenced) == [True] * 3
-    assert position(backend)[0] == pytest.approx(0.0, abs=1e-9)  # the switch is at 0 mm
+    # a joint state sampled before the result was sent may arrive after it: the stamps select
+    since = backend.ros.node.get_clock().now().nanoseconds * 1e-9
+    after = wait_for(
+        lambda: [m for m in backend.joint_states[-10:] if stamp(m) > since and len(m.name) == 3],
+        what="a joint state sampled after the reference",
+    )
+    assert after[0].position[0] == pytest.approx(0.0, abs=1e-9)  # the switch is at 0 mm
 
 
 @pytest.mark.parametrize(
