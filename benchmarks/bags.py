@@ -163,7 +163,7 @@ def record_stream(
                        for k in range(n)]  # fmt: skip
         for stamp_ns, topic, blob in sorted(events, key=lambda e: e[0]):
             w.write_raw(topic, blob, stamp_ns)
-    graph = Graph(f"bench_recorder_{name.replace('-', '_')}")
+    graph = Graph("bench_recorder_" + "".join(c if c.isalnum() else "_" for c in name))
     try:
         # the recorder starts once the player is on the graph, so that it requests the
         # reliable QoS offered; the player keeps every message until acknowledged

@@ -176,6 +176,17 @@ BENCHMARKS: dict[str, Row] = {
 }
 
 
+def _own_domain_env() -> dict[str, str]:
+    """This process's environment without its ROS domain claim: each benchmark claims a
+    domain of its own (`claim_domain_id`), so that graphs running side by side never
+    see each other's goals (two sim_stage on one domain answered each other's moves)."""
+    env = {
+        k: v for k, v in os.environ.items() if k not in ("ROS_DOMAIN_ID", "XYT_DOMAIN_CLAIMED_BY")
+    }
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
 @dataclass
 class Run:
     """One short mode's process and what it gave."""
@@ -218,7 +229,7 @@ class Runner:
                     text=True,
                     timeout=TIMEOUT,
                     cwd=ROOT,
-                    env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                    env=_own_domain_env(),
                     check=False,
                 )
                 run.returncode, run.stdout, run.stderr = proc.returncode, proc.stdout, proc.stderr
