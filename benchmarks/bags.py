@@ -145,8 +145,8 @@ def joint_state_blob() -> bytes:
 
 
 def record_stream(
-    tmp: Path, name: str, streams: dict[str, tuple[str, list[bytes], float]], seconds: float,
-    rate: float = 1.0,
+    graph: Graph, tmp: Path, name: str, streams: dict[str, tuple[str, list[bytes], float]],
+    seconds: float, rate: float = 1.0,
 ) -> dict:  # fmt: skip
     """Offer `streams` (topic -> (type, blobs cycled, period s)) for `seconds` of bag time,
     reliably, from `replay_session` at `rate`, and record them with a SessionRecorder in
@@ -163,7 +163,6 @@ def record_stream(
                        for k in range(n)]  # fmt: skip
         for stamp_ns, topic, blob in sorted(events, key=lambda e: e[0]):
             w.write_raw(topic, blob, stamp_ns)
-    graph = Graph("bench_recorder_" + "".join(c if c.isalnum() else "_" for c in name))
     try:
         # the recorder starts once the player is on the graph, so that it requests the
         # reliable QoS offered; the player keeps every message until acknowledged
@@ -187,7 +186,9 @@ def record_stream(
         report = rec.stop(quiet=0.3)
         closed = time.monotonic() - 0.3  # the quiet wait is not recording work
     finally:
-        graph.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
     topics = {
         topic: {
             "offered": offered[topic],
@@ -216,7 +217,7 @@ def lossless(run: dict) -> bool:
     )
 
 
-def bench_record(tmp: Path, n: int) -> dict:
+def bench_record(graph: Graph, tmp: Path, n: int) -> dict:
     blobs = frames(min(n, 8))
     # storage alone
     t = time.perf_counter()
@@ -227,8 +228,8 @@ def bench_record(tmp: Path, n: int) -> dict:
     writer_s = time.perf_counter() - t
     writer_mb = n * len(blobs[0]) / 1e6
     # through DDS: a reliable image stream offered by replay_session, as fast as it can
-    burst = record_stream(tmp, "burst", {IMAGE_TOPIC: (IMAGE_TYPE, blobs, 0.1333)}, n * 0.1333,
-                          rate=1000.0)  # fmt: skip
+    stream = {IMAGE_TOPIC: (IMAGE_TYPE, blobs, 0.1333)}
+    burst = record_stream(graph, tmp, "burst", stream, n * 0.1333, rate=1000.0)
     stats = burst["topics"][IMAGE_TOPIC]
     seconds = burst["seconds"]
     return {
@@ -244,15 +245,17 @@ def bench_record(tmp: Path, n: int) -> dict:
     }
 
 
-def bench_rates(tmp: Path, rates: list[float], seconds: float, max_frames: int) -> dict:
+def bench_rates(
+    graph: Graph, tmp: Path, rates: list[float], seconds: float, max_frames: int
+) -> dict:
     """The image stream at each frame rate (bag time, played at rate 1.0): losses per rate,
     and the highest rate recorded without loss (`loss_free_fps`, the rate received)."""
     blobs = frames(8)
     sweep, best = {}, 0.0
     for fps in rates:
         span = min(seconds, max_frames / fps)
-        run = record_stream(tmp, f"rate-{fps:g}", {IMAGE_TOPIC: (IMAGE_TYPE, blobs, 1.0 / fps)},
-                            span)  # fmt: skip
+        stream = {IMAGE_TOPIC: (IMAGE_TYPE, blobs, 1.0 / fps)}
+        run = record_stream(graph, tmp, f"rate-{fps:g}", stream, span)
         stats = run["topics"][IMAGE_TOPIC]
         received_fps = (stats["received"] - 1) / run["seconds"] if run["seconds"] > 0 else 0.0
         sweep[f"{fps:g}"] = {**stats, "received_fps": received_fps, "lossless": lossless(run)}
@@ -267,9 +270,10 @@ def bench_rates(tmp: Path, rates: list[float], seconds: float, max_frames: int) 
     return {"loss_free_fps": best, "rate_sweep": sweep}
 
 
-def bench_live(tmp: Path, fps: float, seconds: float) -> dict:
+def bench_live(graph: Graph, tmp: Path, fps: float, seconds: float) -> dict:
     """A live session's streams together: camera at `fps` and joint states at 50 Hz."""
     run = record_stream(
+        graph,
         tmp,
         "live",
         {
@@ -281,7 +285,7 @@ def bench_live(tmp: Path, fps: float, seconds: float) -> dict:
     return {"fps": fps, "seconds": seconds, "lossless": lossless(run), "topics": run["topics"]}
 
 
-def bench_replay(tmp: Path, count: int = 200) -> dict:
+def bench_replay(graph: Graph, tmp: Path, count: int = 200) -> dict:
     rng = np.random.default_rng(3)
     path = tmp / "session"
     stamps: list[tuple[str, int]] = []
@@ -304,7 +308,6 @@ def bench_replay(tmp: Path, count: int = 200) -> dict:
                     t + 3_000_000,
                 )
                 stamps.append(("/xyt_calibration/measurements", t + 3_000_000))
-    graph = Graph("bench_player_sink")
     received: list[int] = []
     lock = threading.Lock()
 
@@ -313,17 +316,20 @@ def bench_replay(tmp: Path, count: int = 200) -> dict:
         with lock:
             received.append(now)
 
+    qos = QoSProfile(depth=100)
+    subs = [
+        graph.node.create_subscription(JointState, "/xyt/joint_states", cb, qos),
+        graph.node.create_subscription(Measurement, "/xyt_calibration/measurements", cb, qos),
+    ]
     try:
-        qos = QoSProfile(depth=100)
-        graph.node.create_subscription(JointState, "/xyt/joint_states", cb, qos)
-        graph.node.create_subscription(Measurement, "/xyt_calibration/measurements", cb, qos)
         proc = replay(path, "--rate", "1.0", "--wait-for-subscribers", "60", "--delay", "0.5")
         out = proc.communicate(timeout=120)[0]
         deadline = time.monotonic() + 10
         while len(received) < len(stamps) and time.monotonic() < deadline:
             time.sleep(0.01)
     finally:
-        graph.close()
+        for sub in subs:
+            graph.node.destroy_subscription(sub)
     recv = sorted(received)
     want = sorted(s for _, s in stamps)
     if len(recv) != len(want):
@@ -369,45 +375,55 @@ def main() -> int:
     args = parser.parse_args()
     n = 12 if args.quick else args.frames
     rates = [7.5, 30.0] if args.quick else [7.5, 15.0, 30.0, 60.0, 120.0]
+    # one node records every stream (a participant of its own per stream took minutes
+    # to discover the player on a loaded machine)
+    graph = Graph("bench_bags")
     with tempfile.TemporaryDirectory(prefix="xyt-bench-bags-") as d:
-        tmp = Path(d)
-        rec = bench_record(tmp, n)
-        print(
-            f"recording: {rec['record_mb_s']:.1f} MB/s through DDS "
-            f"({rec['record_frames']}/{rec['record_offered']} frames written, "
-            f"{rec['record_dropped']} dropped by the recorder, "
-            f"{rec['record_lost_in_transport']} lost in transport, "
-            f"{rec['record_fps']:.0f} frames/s received); "
-            f"storage alone {rec['writer_mb_s']:.0f} MB/s",
-            flush=True,
-        )
-        print("1024 x 768 mono8 at a frame rate, reliable, played at rate 1.0:", flush=True)
-        sweep = bench_rates(tmp, rates, 1.0 if args.quick else 3.0, 12 if args.quick else 150)
-        print(f"highest frame rate recorded without loss: {sweep['loss_free_fps']:.1f} fps")
-        live = bench_live(tmp, 30.0, 2.0 if args.quick else 10.0)
-        print(
-            "live session (camera 30 fps + joint states 50 Hz): "
-            + "; ".join(
-                f"{topic} {t['written']}/{t['offered']} written, {t['lost_in_transport']} lost, "
-                f"{t['dropped']} dropped"
-                for topic, t in live["topics"].items()
-            ),
-            flush=True,
-        )
-        rep = bench_replay(tmp, 50 if args.quick else 200)
-        print(
-            f"replay at rate 1.0: median |Δt error| {rep['replay_timing_error_ms']:.3f} ms, "
-            f"p95 {rep['replay_timing_error_p95_ms']:.3f} ms over {rep['replay_messages']} messages"
-        )
-        ident = bench_reidentify(tmp, 1 if args.quick else 3)
-        print(
-            f"offline re-identification of {ident['reidentify_measurements']} measurements: "
-            f"{ident['reidentify_s']:.2f} s"
-        )
-    summary = {**rec, **sweep, "live_session": live, **rep, **ident}
-    summary.pop("replay_output", None)
+        try:
+            summary = _run_all(graph, Path(d), args, n, rates)
+        finally:
+            graph.close()
     print(json.dumps(summary))
     return 0
+
+
+def _run_all(graph: Graph, tmp: Path, args: argparse.Namespace, n: int, rates: list) -> dict:
+    rec = bench_record(graph, tmp, n)
+    print(
+        f"recording: {rec['record_mb_s']:.1f} MB/s through DDS "
+        f"({rec['record_frames']}/{rec['record_offered']} frames written, "
+        f"{rec['record_dropped']} dropped by the recorder, "
+        f"{rec['record_lost_in_transport']} lost in transport, "
+        f"{rec['record_fps']:.0f} frames/s received); "
+        f"storage alone {rec['writer_mb_s']:.0f} MB/s",
+        flush=True,
+    )
+    print("1024 x 768 mono8 at a frame rate, reliable, played at rate 1.0:", flush=True)
+    sweep = bench_rates(graph, tmp, rates, 1.0 if args.quick else 3.0, 12 if args.quick else 150)
+    print(f"highest frame rate recorded without loss: {sweep['loss_free_fps']:.1f} fps")
+    live = bench_live(graph, tmp, 30.0, 2.0 if args.quick else 10.0)
+    print(
+        "live session (camera 30 fps + joint states 50 Hz): "
+        + "; ".join(
+            f"{topic} {t['written']}/{t['offered']} written, {t['lost_in_transport']} lost, "
+            f"{t['dropped']} dropped"
+            for topic, t in live["topics"].items()
+        ),
+        flush=True,
+    )
+    rep = bench_replay(graph, tmp, 50 if args.quick else 200)
+    print(
+        f"replay at rate 1.0: median |Δt error| {rep['replay_timing_error_ms']:.3f} ms, "
+        f"p95 {rep['replay_timing_error_p95_ms']:.3f} ms over {rep['replay_messages']} messages"
+    )
+    ident = bench_reidentify(tmp, 1 if args.quick else 3)
+    print(
+        f"offline re-identification of {ident['reidentify_measurements']} measurements: "
+        f"{ident['reidentify_s']:.2f} s"
+    )
+    summary = {**rec, **sweep, "live_session": live, **rep, **ident}
+    summary.pop("replay_output", None)
+    return summary
 
 
 if __name__ == "__main__":

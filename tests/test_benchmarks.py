@@ -273,6 +273,7 @@ def _params() -> list:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(len(BENCHMARKS) * TIMEOUT)  # it waits for the runs queued before it
 @pytest.mark.parametrize("name", _params())
 def test_short_mode_prints_every_key(runner, name):
     run = runner.result(name)
