@@ -293,7 +293,9 @@ FAULTS = {
 def try_fault(bench: Bench, kind: str) -> str:
     target, options, words, when = FAULTS[kind]
     start = bench.position()
-    goal = (start[0], start[1], start[2] + 0.3) if kind == "stuck" else far(start, 2e-3)
+    # 3 s at 1.5 mm/s: the fault is injected well before the move ends (a 1.3 s move ended
+    # on target before a 0.7 s delay came into play at load 90)
+    goal = (start[0], start[1], start[2] + 0.3) if kind == "stuck" else far(start, 4.5e-3)
     if when == "before":
         bench.inject(target, kind, **options)
     index = len(bench.arrivals)
