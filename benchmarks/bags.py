@@ -12,8 +12,8 @@ publisher's sequence numbers and the middleware's message_lost count).
   closed; `record_*` its counts, `record_fps` the frames received per second;
   `writer_mb_s` is the storage alone (BagWriter.write_raw of the same frames).
 * loss_free_fps: the same frames at 7.5, 15, 30, 60, 120 fps of bag time, played at
-  rate 1.0 (`rate_sweep`: counts per rate and the rate received): the highest rate at
-  which every frame was recorded (the rate received, when the player fell behind).
+  rate 1.0 (`rate_sweep`: counts per rate and the rate the player achieved): the
+  highest rate at which every frame was recorded (the player's, when it fell behind).
 * live_session: a session's streams together, the camera at 30 fps and joint states
   at 50 Hz for 10 s: counts per topic and whether nothing was lost.
   (A camera that publishes best effort loses large frames in DDS itself under load,
@@ -38,6 +38,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import re  # noqa: E402
 import statistics  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -205,6 +206,7 @@ def record_stream(
         "topics": topics,
         "seconds": closed - (first or closed),
         "player": out.strip().splitlines()[-1] if out.strip() else "",
+        "player_output": out,
         "error": report.error,
     }
 
@@ -249,7 +251,7 @@ def bench_rates(
     graph: Graph, tmp: Path, rates: list[float], seconds: float, max_frames: int
 ) -> dict:
     """The image stream at each frame rate (bag time, played at rate 1.0): losses per rate,
-    and the highest rate recorded without loss (`loss_free_fps`, the rate received)."""
+    and the highest rate recorded without loss (`loss_free_fps`, the rate the player achieved)."""
     blobs = frames(8)
     sweep, best = {}, 0.0
     for fps in rates:
@@ -257,12 +259,15 @@ def bench_rates(
         stream = {IMAGE_TOPIC: (IMAGE_TYPE, blobs, 1.0 / fps)}
         run = record_stream(graph, tmp, f"rate-{fps:g}", stream, span)
         stats = run["topics"][IMAGE_TOPIC]
-        received_fps = (stats["received"] - 1) / run["seconds"] if run["seconds"] > 0 else 0.0
-        sweep[f"{fps:g}"] = {**stats, "received_fps": received_fps, "lossless": lossless(run)}
+        # the rate the player achieved: its "published N messages in S s" (N - 1 periods)
+        got = re.search(r"published (\d+) messages in ([\d.]+) s", run["player_output"])
+        n_pub, span_s = (int(got.group(1)), float(got.group(2))) if got else (0, 0.0)
+        received_fps = (n_pub - 1) / span_s if n_pub > 1 and span_s > 0 else fps
+        sweep[f"{fps:g}"] = {**stats, "published_fps": received_fps, "lossless": lossless(run)}
         print(
             f"  {fps:g} fps offered: {stats['written']}/{stats['offered']} written, "
             f"{stats['lost_in_transport']} lost in transport, {stats['dropped']} dropped "
-            f"({received_fps:.1f} fps received)",
+            f"({received_fps:.1f} fps published)",
             flush=True,
         )
         if lossless(run):
