@@ -25,6 +25,7 @@ from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 from rosbags.typesys.store import Typestore
+from xyt_core.records.text import bounded
 
 from .bag_format import (
     METADATA_VERSION,
@@ -42,7 +43,7 @@ from .bag_format import (
 from .bag_recovery import XYT_CUSTOM_DATA_RECORD, BagRecovery, McapScan, McapScanError, scan_mcap
 from .bag_typestore import normalize_msgtype, session_typestore, types_from_definition
 
-__all__ = ["BagMessage", "BagReader", "BagTopic", "bounded_text"]
+__all__ = ["BagMessage", "BagReader", "BagTopic"]
 
 
 @dataclass(frozen=True)
@@ -76,14 +77,8 @@ class BagMessage(NamedTuple):
 
 
 _MAX_METADATA_BYTES = 16 << 20  # a metadata.yaml is KB; anything this large is not one
-
-
-# MERGE: message text bounding gets one home in xyt_core; this definition (xyt_bags' only
-# one, used by this module alone) is to become an import of it.
-def bounded_text(text: str, limit: int = 200) -> str:
-    """`text` cut to `limit` characters (error messages quote causes, never unbounded)."""
-    text = str(text)
-    return text if len(text) <= limit else text[: limit - 1] + "…"
+#: the longest cause a bag error quotes (`xyt_core.records.text.bounded`)
+BAG_TEXT_LIMIT = 200
 
 
 def _split_index(path: Path) -> tuple[int, str]:
@@ -104,7 +99,7 @@ def _storage_error(files: Sequence[Path], exc: BaseException, storage: str = "")
     where = str(files[0]) if len(files) == 1 else f"one of {[str(f) for f in files]}"
     hint = "; BagReader(..., recover=True) reads the messages before the damage"
     return BagStorageError(
-        f"{where}: storage file is truncated or corrupt ({bounded_text(str(exc))})"
+        f"{where}: storage file is truncated or corrupt ({bounded(exc, BAG_TEXT_LIMIT)})"
         + (hint if storage == "mcap" else "")
     )
 
@@ -317,7 +312,7 @@ class BagReader:
                 except OSError as exc:
                     raise BagStorageError(f"{file}: cannot be read ({exc.strerror})") from None
                 scans.append(scan)
-                reasons.append(f"{file.name}: {scan.reason or bounded_text(why)}")
+                reasons.append(f"{file.name}: {scan.reason or bounded(why, BAG_TEXT_LIMIT)}")
         except BaseException:
             for scan in scans:
                 scan.close()
@@ -519,7 +514,7 @@ class BagReader:
         except Exception as exc:  # noqa: BLE001 - struct.error, ValueError, ... of damaged bytes
             raise BagDecodeError(
                 f"{self.path}: a {name} message on {topic!r} is not valid CDR "
-                f"({type(exc).__name__}: {bounded_text(str(exc))})"
+                f"({type(exc).__name__}: {bounded(exc, BAG_TEXT_LIMIT)})"
             ) from None
 
     def messages(

@@ -336,8 +336,8 @@ def test_markers_show_the_self_calibration_circle(sim, self_run):
 def test_self_calibration_session_bag_reidentifies_to_the_live_result(self_run):
     """The sequence was recorded as a rosbag2 session bag; offline identification from
     it (same seed) gives the parameters of the live run."""
-    from xyt_bags.bag import BagReader
     from xyt_bags.bag_dataset import reidentify_from_bag
+    from xyt_bags.bag_reader import BagReader
 
     live = self_run.result
     bag = Path(live.message.rsplit("(session bag: ", 1)[1].rstrip(")"))
@@ -430,7 +430,7 @@ def test_classical_frames_are_pipelined_and_matched_by_stamp(sim, scale_run):
     a frame with its tool-tip sample) is where the recorded joints put it: no frame taken
     while the stages moved to or away from a pose was used."""
     del scale_run  # lambda, which a classical run needs
-    from xyt_bags.bag import BagReader
+    from xyt_bags.bag_reader import BagReader
 
     tips: list[Any] = []
     # reliable and deep (sim_stage publishes reliably at 50 Hz): a best-effort subscription

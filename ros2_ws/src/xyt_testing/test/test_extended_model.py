@@ -9,15 +9,6 @@ import math
 import numpy as np
 import pytest
 import yaml
-from sim_bench_data import (
-    CAMERA,
-    axis_truth,
-    bench,
-    rotary_truth,
-    scale_from_moves,
-    validate,
-    validation_targets,
-)
 from xyt_core.identification.extended_basis import ExtendedModelError, IdentifiabilityError
 from xyt_core.identification.extended_fit import ClassicalData
 from xyt_core.identification.extended_model import (
@@ -29,6 +20,15 @@ from xyt_core.identification.extended_selection import select_model
 from xyt_core.identification.solver import identify_classical
 from xyt_core.model.kinematics import joints_for_image_point
 from xyt_core.protocol.synthetic import classical_trajectory
+from xyt_testing.sim_bench import (
+    CAMERA,
+    axis_truth,
+    bench,
+    rotary_truth,
+    scale_from_moves,
+    validate,
+    validation_targets,
+)
 
 #: Terms made detectable: the guide shapes vary 10x faster (1.5 mm travel), lens k1 and
 #: the scale gradient ×50 (the bench's own are ~0.01 px over the calibrated area).
