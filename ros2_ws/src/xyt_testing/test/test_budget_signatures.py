@@ -1,9 +1,10 @@
 """Bench error terms leave their documented signature in the identification's residuals.
 
-Each error term of docs/error_budget.md, through the code under test: synthetic classical
-measurements from the simulated bench's physics (xyt_sim, the truth) with one error term
-set alone, the plain model identified by xyt_core, and the residuals it leaves compared
-with what the term predicts (docs/error_budget.md). Noise-free, so the signature is the whole residual.
+Each error term of docs/error_budget.md, through the code under test: synthetic
+classical measurements from the simulated bench's physics (xyt_sim, the truth) with one
+error term set alone, the plain model identified by xyt_core, and the residuals it
+leaves compared with what the term predicts (docs/error_budget.md). Noise-free, so the
+signature is the whole residual.
 """
 
 from __future__ import annotations
