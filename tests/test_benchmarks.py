@@ -101,6 +101,17 @@ BENCHMARKS: dict[str, Row] = {
         },
         seconds=90.0,
     ),
+    "camera": Row(
+        ("--quick",),
+        {
+            "genicam_fps": dict,
+            "genicam_latency_ms": dict,
+            "stamp_error_us": dict,
+            "reconnect_s": NUMBER,
+            "self_bench_s": dict,
+        },
+        seconds=20.0,
+    ),
     "design": Row(
         ("--quick",),
         {"quick": bool, "self": dict, "classical": dict, "targets": dict},
