@@ -132,6 +132,19 @@ class ParameterSpec:
     read_only: bool = False
 
 
+def writable_spec(
+    table: dict[str, ParameterSpec], backend: str, name: str, value: Any
+) -> ParameterSpec:
+    """The spec of setting `name` that may change while the backend runs, else
+    `ParameterRefused` naming it and `value` (unknown to `backend`, or read-only)."""
+    spec = table.get(name)
+    if spec is None:
+        raise ParameterRefused(name, value, f"no such setting of the {backend} backend")
+    if spec.read_only:
+        raise ParameterRefused(name, value, "read-only: set at start (restart the node)")
+    return spec
+
+
 @runtime_checkable
 class CameraBackend(Protocol):
     """What the camera node needs of a camera.

@@ -47,6 +47,7 @@ from xyt_vision.camera_backend import (
     check_number,
     exposure_warning,
     significant_bits,
+    writable_spec,
 )
 
 #: symbols every GenTL producer exports (GenTL standard 1.5, "C interface"); a shared
@@ -498,11 +499,7 @@ class GenICamBackend:
         self._exposure_s = self._exposure_now(nm)
 
     def set_parameter(self, name: str, value: Any) -> Any:
-        spec = GENICAM_PARAMETERS.get(name)
-        if spec is None:
-            raise ParameterRefused(name, value, f"no such setting of the {self.name} backend")
-        if spec.read_only:
-            raise ParameterRefused(name, value, "read-only: set at start (restart the node)")
+        writable_spec(GENICAM_PARAMETERS, self.name, name, value)
         with self._lock:
             old = self.settings[name]
             restart = self._streaming and name in RESTART

@@ -23,6 +23,7 @@ from xyt_vision.camera_backend import (
     ParameterRefused,
     ParameterSpec,
     check_number,
+    writable_spec,
 )
 from xyt_vision.image_sources import Frame, ImageSourceError, open_source
 
@@ -130,11 +131,7 @@ class RecordedBackend:
         return 1.0 / float(self.settings["frame_rate"])
 
     def set_parameter(self, name: str, value: Any) -> Any:
-        spec = RECORDED_PARAMETERS.get(name)
-        if spec is None:
-            raise ParameterRefused(name, value, f"no such setting of the {self.name} backend")
-        if spec.read_only:
-            raise ParameterRefused(name, value, "read-only: set at start (restart the node)")
+        writable_spec(RECORDED_PARAMETERS, self.name, name, value)
         self.settings[name] = check_number(name, value, 1e-3, 1000.0)
         return value
 

@@ -32,6 +32,7 @@ from xyt_vision.camera_backend import (
     ParameterSpec,
     check_number,
     exposure_warning,
+    writable_spec,
 )
 from xyt_vision.readout import READOUT_MODELS, frame_rate
 from xyt_vision.render import MicroscopeRenderer
@@ -139,11 +140,7 @@ class SimBackend:
                 raise ParameterRefused(key, value, why)
 
     def set_parameter(self, name: str, value: Any) -> Any:
-        spec = SIM_PARAMETERS.get(name)
-        if spec is None:
-            raise ParameterRefused(name, value, f"no such setting of the {self.name} backend")
-        if spec.read_only:
-            raise ParameterRefused(name, value, "read-only: set at start (restart the node)")
+        writable_spec(SIM_PARAMETERS, self.name, name, value)
         with self._lock:
             self._check(name, value, {**self.settings, name: value})
             self.settings[name] = value

@@ -33,6 +33,7 @@ from xyt_vision.camera_backend import (
     ParameterSpec,
     as_encoding,
     check_number,
+    writable_spec,
 )
 
 V4L2_PARAMETERS: dict[str, ParameterSpec] = {
@@ -172,11 +173,7 @@ class V4L2Backend:
         return 1.0 / float(self.settings["frame_rate"])
 
     def set_parameter(self, name: str, value: Any) -> Any:
-        spec = V4L2_PARAMETERS.get(name)
-        if spec is None:
-            raise ParameterRefused(name, value, f"no such setting of the {self.name} backend")
-        if spec.read_only:
-            raise ParameterRefused(name, value, "read-only: set at start (restart the node)")
+        writable_spec(V4L2_PARAMETERS, self.name, name, value)
         if name == "frame_rate":
             value = check_number(name, value, 1e-3, 1000.0)
             if self._cap is not None and not self._is_file:
