@@ -7,7 +7,8 @@ import tracemalloc
 
 import numpy as np
 import pytest
-from xyt_core import costs, identification
+from xyt_core.identification import costs
+from xyt_core.identification import solver as identification
 from xyt_core.identification.costs import pairwise_norm_sum_projected, self_calibration_cost
 from xyt_core.identification.solver import (
     MAX_MEASUREMENTS,
