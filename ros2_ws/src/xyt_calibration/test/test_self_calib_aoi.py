@@ -6,14 +6,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+# nodes as processes over DDS
+pytestmark = pytest.mark.ros
+
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
 from geometry_msgs.msg import PointStamped  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import CameraInfo  # noqa: E402
 from xyt_calibration.self_calib import EXIT_FAILED, EXIT_OK, parse, with_camera_aoi  # noqa: E402
-from xyt_core.model.kinematics import image_to_robot
-from xyt_core.model.paper import PAPER_CAMERA
+from xyt_core.model.kinematics import image_to_robot  # noqa: E402
+from xyt_core.model.paper import PAPER_CAMERA  # noqa: E402
 from xyt_testing.ros import NodeProcess, wait_for  # noqa: E402
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)

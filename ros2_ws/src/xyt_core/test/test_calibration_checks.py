@@ -1,4 +1,4 @@
-"""Only physical calibrations are loaded: every value checked, files read safely."""
+"""Only physical calibrations: every value checked, files read safely."""
 
 import math
 import os
@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import yaml
 from xyt_core.records.calibration import (
+    MAX_FILE_BYTES,
     Calibration,
     CalibrationFileError,
     read_calibration,
     write_calibration,
 )
 from xyt_core.records.calibration_checks import CalibrationError
-from xyt_core.records.dataset import MAX_FILE_BYTES
 from xyt_core.records.text import MESSAGE_LIMIT, bounded
 
 

@@ -49,6 +49,26 @@ ALLOWED_PROGRAMS = {
 }
 
 
+#: library modules that start a process of their own when imported; each with the reason
+ALLOWED_CALLERS = {
+    # harvesters' versioneer asks git for its version when the wheel sits inside a checkout
+    "harvesters/_version.py": "harvesters' version look-up",
+}
+
+
+def _started_by_allowed_caller(depth: int = 40) -> bool:
+    """Whether a module of `ALLOWED_CALLERS` is on the stack of this process start."""
+    frame = sys._getframe(2)
+    for _ in range(depth):
+        if frame is None:
+            return False
+        name = frame.f_code.co_filename.replace("\\", "/")
+        if any(name.endswith(caller) for caller in ALLOWED_CALLERS):
+            return True
+        frame = frame.f_back
+    return False
+
+
 class UnmarkedProcessError(RuntimeError):
     """A test without the `ros` marker started a process or brought up ROS."""
 
@@ -87,6 +107,8 @@ class ProcessGuard:
         if event in PROCESS_EVENTS:
             what = _describe(event, args)
             if what.split()[0].rsplit("/", 1)[-1] in ALLOWED_PROGRAMS:
+                return
+            if _started_by_allowed_caller():
                 return
             self._refuse(f"starts a process ({what})")
         elif (

@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import pytest
 
+# nodes as processes over DDS
+pytestmark = pytest.mark.ros
+
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402

@@ -11,6 +11,9 @@ import cv2
 import numpy as np
 import pytest
 
+# nodes as processes over DDS
+pytestmark = pytest.mark.ros
+
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
 from rcl_interfaces.srv import SetParameters  # noqa: E402

@@ -8,6 +8,9 @@ import time
 import numpy as np
 import pytest
 
+# nodes as processes over DDS
+pytestmark = pytest.mark.ros
+
 pytest.importorskip("xyt_interfaces", reason="needs the built workspace (scripts/setup.sh)")
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
