@@ -28,6 +28,7 @@ from xyt_bags.bag_format import (
 )
 from xyt_bags.bag_reader import BagReader
 from xyt_bags.bag_typestore import (
+    ARRAY_DTYPES,
     default_message,
     find_interface_dir,
     ns_to_stamp,
@@ -90,23 +91,7 @@ def sample(msgtype: str, seed: int = 0):
 
 
 def default_message_dtype(base: str) -> np.dtype:
-    return np.dtype(
-        {
-            "bool": np.bool_,
-            "byte": np.uint8,
-            "char": np.uint8,
-            "int8": np.int8,
-            "uint8": np.uint8,
-            "int16": np.int16,
-            "uint16": np.uint16,
-            "int32": np.int32,
-            "uint32": np.uint32,
-            "int64": np.int64,
-            "uint64": np.uint64,
-            "float32": np.float32,
-            "float64": np.float64,
-        }[base]
-    )
+    return np.dtype(ARRAY_DTYPES[base])
 
 
 def assert_same(a, b, where: str = "msg") -> None:

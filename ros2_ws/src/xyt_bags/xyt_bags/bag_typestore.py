@@ -25,6 +25,7 @@ from rosbags.typesys.store import Typestore
 from .bag_format import INTERFACE_PACKAGE, BagDecodeError, UnknownMessageTypeError
 
 __all__ = [
+    "ARRAY_DTYPES",
     "default_message",
     "find_interface_dir",
     "interface_types",
@@ -180,23 +181,26 @@ def _field_zero(store: Typestore, desc: Any) -> Any:
     if kind == Nodetype.SEQUENCE:
         num = 0
     if sub_kind == Nodetype.BASE and sub_args[0] not in ("string", "wstring"):
-        dtype = {
-            "bool": np.bool_,
-            "byte": np.uint8,
-            "char": np.uint8,
-            "int8": np.int8,
-            "uint8": np.uint8,
-            "int16": np.int16,
-            "uint16": np.uint16,
-            "int32": np.int32,
-            "uint32": np.uint32,
-            "int64": np.int64,
-            "uint64": np.uint64,
-            "float32": np.float32,
-            "float64": np.float64,
-        }[sub_args[0]]
-        return np.zeros(num, dtype=dtype)
+        return np.zeros(num, dtype=ARRAY_DTYPES[sub_args[0]])
     return [_field_zero(store, sub) for _ in range(num)]
+
+
+#: numpy dtype of an array of each ROS base type (rosbags holds such arrays as numpy)
+ARRAY_DTYPES: dict[str, type] = {
+    "bool": np.bool_,
+    "byte": np.uint8,
+    "char": np.uint8,
+    "int8": np.int8,
+    "uint8": np.uint8,
+    "int16": np.int16,
+    "uint16": np.uint16,
+    "int32": np.int32,
+    "uint32": np.uint32,
+    "int64": np.int64,
+    "uint64": np.uint64,
+    "float32": np.float32,
+    "float64": np.float64,
+}
 
 
 def default_message(msgtype: str, typestore: Typestore | None = None, **fields: Any) -> Any:

@@ -132,6 +132,18 @@ class ParameterSpec:
     read_only: bool = False
 
 
+def initial_settings(
+    table: Mapping[str, ParameterSpec], backend: str, settings: Mapping[str, Any] | None
+) -> dict[str, Any]:
+    """The defaults of `table` with `settings` over them; an unknown key is refused by name."""
+    values = {k: spec.default for k, spec in table.items()}
+    for key, value in (settings or {}).items():
+        if key not in values:
+            raise ParameterRefused(key, value, f"no such setting of the {backend} backend")
+        values[key] = value
+    return values
+
+
 def writable_spec(
     table: dict[str, ParameterSpec], backend: str, name: str, value: Any
 ) -> ParameterSpec:

@@ -46,6 +46,7 @@ from xyt_vision.camera_backend import (
     as_encoding,
     check_number,
     exposure_warning,
+    initial_settings,
     significant_bits,
     writable_spec,
 )
@@ -173,11 +174,7 @@ class GenICamBackend:
     name = "genicam"
 
     def __init__(self, settings: Mapping[str, Any] | None = None, clock: Clock = time.time_ns):
-        self.settings = {k: spec.default for k, spec in GENICAM_PARAMETERS.items()}
-        for key, value in (settings or {}).items():
-            if key not in self.settings:
-                raise ParameterRefused(key, value, f"no such setting of the {self.name} backend")
-            self.settings[key] = value
+        self.settings = initial_settings(GENICAM_PARAMETERS, self.name, settings)
         self._clock = clock
         self._harvester = None
         self._cti = ""

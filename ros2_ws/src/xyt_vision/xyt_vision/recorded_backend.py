@@ -20,9 +20,9 @@ from xyt_vision.camera_backend import (
     DeviceLost,
     DeviceNotFound,
     FrameTimeout,
-    ParameterRefused,
     ParameterSpec,
     check_number,
+    initial_settings,
     writable_spec,
 )
 from xyt_vision.image_sources import Frame, ImageSourceError, open_source
@@ -44,11 +44,7 @@ class RecordedBackend:
     name = "recorded"
 
     def __init__(self, settings: Mapping[str, Any] | None = None, clock: Clock = time.time_ns):
-        self.settings = {k: spec.default for k, spec in RECORDED_PARAMETERS.items()}
-        for key, value in (settings or {}).items():
-            if key not in self.settings:
-                raise ParameterRefused(key, value, f"no such setting of the {self.name} backend")
-            self.settings[key] = value
+        self.settings = initial_settings(RECORDED_PARAMETERS, self.name, settings)
         check_number("frame_rate", self.settings["frame_rate"], 1e-3, 1000.0)
         self._clock = clock
         self._frames: Iterator[Frame] | None = None

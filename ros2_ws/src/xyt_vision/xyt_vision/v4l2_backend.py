@@ -33,6 +33,7 @@ from xyt_vision.camera_backend import (
     ParameterSpec,
     as_encoding,
     check_number,
+    initial_settings,
     writable_spec,
 )
 
@@ -56,11 +57,7 @@ class V4L2Backend:
     name = "v4l2"
 
     def __init__(self, settings: Mapping[str, Any] | None = None, clock: Clock = time.time_ns):
-        self.settings = {k: spec.default for k, spec in V4L2_PARAMETERS.items()}
-        for key, value in (settings or {}).items():
-            if key not in self.settings:
-                raise ParameterRefused(key, value, f"no such setting of the {self.name} backend")
-            self.settings[key] = value
+        self.settings = initial_settings(V4L2_PARAMETERS, self.name, settings)
         check_number("frame_rate", self.settings["frame_rate"], 1e-3, 1000.0)
         self._clock = clock
         self._cap: cv2.VideoCapture | None = None
