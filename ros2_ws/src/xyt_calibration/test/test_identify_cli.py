@@ -38,8 +38,8 @@ def test_self_table(files, capsys):
     line = next(ln for ln in out.out.splitlines() if ln.strip().startswith("L "))
     value = float(line.split()[1])
     assert value == pytest.approx(86.9, abs=0.2)  # µm
-    assert " um " in line and "+/-" in line
-    assert "tau" in out.out and "deg" in out.out
+    assert " µm " in line and "+/-" in line
+    assert "τ " in out.out and "deg" in out.out
     assert "identifiability: ok" in out.out
     assert out.err == ""
 

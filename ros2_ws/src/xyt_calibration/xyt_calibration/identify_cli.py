@@ -36,6 +36,7 @@ from xyt_core.identification.extended_model import ExtendedModel
 from xyt_core.identification.extended_selection import select_for_classical
 from xyt_core.identification.result import IdentificationResult
 from xyt_core.identification.solver import identify_classical, identify_self_calibration
+from xyt_core.model.parameters import PARAMETER_UNITS, display_of
 from xyt_core.protocol.servo import servoed_joints
 from xyt_core.records.dataset import DatasetError, read_dataset, rows_for_method
 from xyt_core.records.text import bounded
@@ -82,29 +83,22 @@ def _parser(prog: str = PROG) -> argparse.ArgumentParser:
     return p
 
 
-def _deg(rad: float) -> str:
-    return f"{math.degrees(rad):.5f} deg"
+def _row(name: str, value: float, std: float) -> str:
+    """One parameter's table row: display value ± σ (units from ``model.parameters``), SI."""
+    symbol, factor, unit = display_of(name)
+    digits = _DIGITS.get(unit, 4)
+    shown = f"{value * factor:12.{digits}f} {unit:<3}"
+    sd = f"{std * factor:.2g} {unit}" if math.isfinite(std) else "undetermined"
+    si = "" if PARAMETER_UNITS[name] == unit else f"{value:+.6e} {PARAMETER_UNITS[name]}"
+    return f"  {symbol:<9} {shown}  +/- {sd:<12} {si}".rstrip()
+
+
+#: decimals shown per display unit (deg: 1e-5 deg is about 0.2 µrad)
+_DIGITS = {"deg": 5, "µm": 4, "µm/px": 5, "px": 3}
 
 
 def _table(result: IdentificationResult, path: str, scale: float | None) -> str:
     rows = []
-    fmt = {
-        "gamma": lambda v: (f"{math.degrees(v):12.5f} deg", f"{v:+.6e} rad"),
-        "length": lambda v: (f"{v * 1e6:12.4f} um ", f"{v:+.6e} m"),
-        "tau": lambda v: (f"{math.degrees(v):12.4f} deg", f"{v:+.6e} rad"),
-        "zeta": lambda v: (f"{math.degrees(v):12.5f} deg", f"{v:+.6e} rad"),
-        "u0": lambda v: (f"{v:12.3f} px ", ""),
-        "v0": lambda v: (f"{v:12.3f} px ", ""),
-    }
-    std_fmt = {
-        "gamma": lambda s: f"{math.degrees(s):.2g} deg",
-        "length": lambda s: f"{s * 1e6:.2g} um",
-        "tau": lambda s: f"{math.degrees(s):.2g} deg",
-        "zeta": lambda s: f"{math.degrees(s):.2g} deg",
-        "u0": lambda s: f"{s:.2g} px",
-        "v0": lambda s: f"{s:.2g} px",
-    }
-    label = {"gamma": "gamma", "length": "L", "tau": "tau", "zeta": "zeta", "u0": "u0", "v0": "v0"}
     title = (
         "self-calibration (eq. 2)" if result.method == "self" else "classical calibration (eq. 3)"
     )
@@ -114,23 +108,22 @@ def _table(result: IdentificationResult, path: str, scale: float | None) -> str:
     )
     rows.append(f"  {'parameter':<9} {'value':>16}   {'std dev':<12} SI")
     for name, value, std in zip(result.names, result.values, result.std_dev, strict=True):
-        shown, si = fmt[name](float(value))
-        sd = std_fmt[name](float(std)) if math.isfinite(std) else "undetermined"
-        rows.append(f"  {label[name]:<9} {shown}  +/- {sd:<12} {si}")
+        rows.append(_row(name, float(value), float(std)))
     if result.camera is not None:
-        rows.append(f"  {'lambda':<9} {float(result.camera.scale) * 1e6:12.5f} um/px (given)")
+        symbol, factor, unit = display_of("scale")
+        rows.append(f"  {symbol:<9} {float(result.camera.scale) * factor:12.5f} {unit} (given)")
     if result.fixed_point_m is not None:
         fx, fy = result.fixed_point_m
-        rows.append(f"  fixed point (robot frame): ({fx * 1e6:.3f}, {fy * 1e6:.3f}) um")
+        rows.append(f"  fixed point (robot frame): ({fx * 1e6:.3f}, {fy * 1e6:.3f}) µm")
     if result.method == "self":
-        rows.append(f"  residual RMS: {result.residual_rms_m * 1e6:.4f} um")
+        rows.append(f"  residual RMS: {result.residual_rms_m * 1e6:.4f} µm")
         if scale:
             rows.append(f"               ({result.residual_rms_m / scale:.4f} px at lambda)")
-        rows.append(f"  cost (eq. 2): {result.cost * 1e6:.6g} um")
+        rows.append(f"  cost (eq. 2): {result.cost * 1e6:.6g} µm")
     else:
         rows.append(
             f"  residual RMS: {result.residual_rms_px:.4f} px"
-            f" = {result.residual_rms_m * 1e6:.4f} um"
+            f" = {result.residual_rms_m * 1e6:.4f} µm"
         )
         rows.append(f"  cost (eq. 3): {result.cost:.6g} px")
     rows.append(
