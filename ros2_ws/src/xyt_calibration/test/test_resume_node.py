@@ -12,6 +12,8 @@ refused before anything moves.
 from __future__ import annotations
 
 import math
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -74,11 +76,15 @@ def _interrupted(sim, after: int):
     return response.result
 
 
-def test_a_cancelled_self_calibration_resumes_from_its_dataset(sim):
-    partial = _interrupted(sim, after=6)
+@pytest.fixture(scope="module")
+def partial(sim):
+    """The result of a self-calibration cancelled after 6 poses (its dataset is resumed)."""
+    return _interrupted(sim, after=6)
+
+
+def test_a_cancelled_self_calibration_resumes_from_its_dataset(sim, partial):
     kept = read_dataset(partial.dataset_path)
     assert partial.poses_collected == len(kept) and 6 <= len(kept) < POSES
-    sim["partial"] = partial.dataset_path
     status, result, feedback = _run(sim, "self", **GOAL, resume_dataset=partial.dataset_path)
     assert status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert result.poses_resumed == len(kept) and result.poses_collected == POSES
@@ -99,7 +105,7 @@ def test_a_cancelled_self_calibration_resumes_from_its_dataset(sim):
 
 
 @pytest.mark.parametrize("case", ["outside", "other_target", "classical"])
-def test_what_cannot_be_resumed_is_refused_before_any_motion(sim, tmp_path, case):
+def test_what_cannot_be_resumed_is_refused_before_any_motion(sim, partial, tmp_path, case):
     sessions = sim["work"] / "sessions"
     fields = dict(GOAL)
     if case == "outside":
@@ -107,9 +113,7 @@ def test_what_cannot_be_resumed_is_refused_before_any_motion(sim, tmp_path, case
         path.write_text("x_m,y_m,theta_rad\n0.0003,0.0002,0.0\n")
         reason = "outside the data roots"
     elif case == "other_target":
-        path = sim.get("partial")
-        if path is None:
-            pytest.skip("needs the interrupted run of the test before")
+        path = partial.dataset_path
         fields.update(use_target=True, target_u=400.0, target_v=300.0)
         reason = "not on this circle"
     else:
@@ -125,3 +129,32 @@ def test_what_cannot_be_resumed_is_refused_before_any_motion(sim, tmp_path, case
     )
     assert not [f for f in feedback if f.stage == "servo"]
     assert set(sessions.iterdir()) == before  # no dataset opened: nothing was collected
+
+
+def test_a_camera_silent_past_vision_timeout_ends_the_run_naming_the_gap(sim):
+    """The camera stalls mid-run (its process stopped, as a hung or unplugged camera whose
+    node is still backing off): the node's frame wait sees the gap, ends the goal with a
+    message that says how long the camera has been silent, and keeps the poses collected
+    (a resume takes them; the test above shows that)."""
+    client, camera = sim["client"], sim["graph"].processes["sim_camera"]
+    seen: list = []
+    handle = wait_future(
+        client.clients["self"].send_goal_async(
+            client.goal("self", **GOAL), feedback_callback=lambda m: seen.append(m.feedback)
+        ),
+        60,
+        "goal response",
+    )
+    assert handle.accepted
+    wait_for(lambda: any(f.stage == "servo" and f.pose >= 2 for f in list(seen)), 300, "2 poses")
+    os.kill(camera.pid, signal.SIGSTOP)
+    try:
+        response = wait_result(handle, 120, "result after the camera stalled")
+    finally:
+        os.kill(camera.pid, signal.SIGCONT)
+    message = response.result.message
+    assert response.status == GoalStatus.STATUS_ABORTED, message
+    # pipelined, the frame wait names the silence; sequential, the centroid wait does
+    assert "camera stopped publishing" in message or "last centroid received" in message, message
+    kept = read_dataset(response.result.dataset_path)
+    assert 2 <= len(kept) == response.result.poses_collected < POSES

@@ -162,7 +162,22 @@ class Inputs:
                 self._cond.wait(min(remaining, 0.05))
         raise VisionTimeout(
             f"no camera frame ({CAMERA_INFO_TOPIC}) taken after the stages settled within "
-            f"{timeout:g} s: is the camera publishing?"
+            f"{timeout:g} s: {self._camera_silence()}"
+        )
+
+    def _camera_silence(self) -> str:
+        """Why no frame came, for a person: never any, or how long since the last one (a
+        camera node reconnecting after an unplug is silent for its back-off; a gap shorter
+        than ``vision_timeout`` is ridden through by the waits)."""
+        with self._cond:
+            last = self._frames[-1][1] if self._frames else None
+            count = self.frame_count
+        if last is None:
+            return "no frame has come since the node started: is the camera publishing?"
+        gap = (self._clock.now().nanoseconds - last) * 1e-9
+        return (
+            f"the camera stopped publishing {gap:.1f} s ago after {count} frame(s) "
+            "(unplugged or stalled? camera_node reconnects with back-off; see /diagnostics)"
         )
 
     def wait_centroid(
