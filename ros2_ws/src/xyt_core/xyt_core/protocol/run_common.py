@@ -48,7 +48,7 @@ from xyt_core.protocol.servo import (
     jacobian_from_text,
 )
 from xyt_core.protocol.session import CalibrationSession, ProgressEvent
-from xyt_core.protocol.state import Refused, camera_of, kinematics_of
+from xyt_core.protocol.state import NotDetermined, Refused, camera_of, kinematics_of
 from xyt_core.records.calibration import Calibration
 from xyt_core.records.dataset import Dataset
 from xyt_core.records.report import RunReport
@@ -108,6 +108,7 @@ class CalibrationOutcome:
     failed: list[tuple[int, float, str]] = field(default_factory=list)
     resumed: int = 0  # of `collected`, the samples copied from the resumed dataset
     bench: BenchRecord = field(default_factory=BenchRecord)
+    not_applied: str = ""  # apply was asked and refused (`state.activation_refusal`): why
 
 
 def target_sigma_pairs(names: Any, values: Any) -> tuple[tuple[str, float], ...]:
@@ -213,16 +214,23 @@ def _finish(
 ) -> CalibrationOutcome:
     """Remember the result, activate it if asked, say what was identified."""
     session.state.remember(cal)
-    path = session.activate(cal) if apply else ""
+    refusal = ""
+    try:
+        path = session.activate(cal) if apply else ""
+    except NotDetermined as exc:  # the one activation gate: reported, not made active
+        path, refusal = "", str(exc)
     note = f"; {len(failed)} poses failed and were left out" if failed else ""
     message = (
         summary_line(cal)
         + f" from {collected} {what}{note}; identifiability: {cal.identifiability}"
         + (f"; active, saved to {path}" if path else "")
     )
+    if refusal:  # first: a bounded message keeps its head
+        message = f"{refusal}; {message}"
     return CalibrationOutcome(
-        cal, collected, session.dataset_path, str(report.path), message, path, list(failed or [])
-    )
+        cal, collected, session.dataset_path, str(report.path), message, path,
+        list(failed or []), not_applied=refusal,
+    )  # fmt: skip
 
 
 # -- resuming an interrupted run (xyt_core.protocol.resume)

@@ -27,7 +27,9 @@ from xyt_core.records.store import CalibrationStore
 __all__ = [
     "CalibrationNotes",
     "CalibrationState",
+    "NotDetermined",
     "Refused",
+    "activation_refusal",
 ]
 
 #: the calibration methods a model can be validated or re-identified with
@@ -36,6 +38,29 @@ MODEL_METHODS = ("self", "classical")
 
 class Refused(Exception):  # noqa: N818 - the request is refused, not an error of the node
     """A request the session does not run; the message is the reason."""
+
+
+class NotDetermined(Refused):
+    """A calibration its data did not determine: never made active (`activation_refusal`)."""
+
+
+def activation_refusal(cal: Calibration) -> str:
+    """Why `cal` must not become active, or '': the one activation gate.
+
+    Every path that makes a calibration active goes through `CalibrationState.activate` or
+    `load` and so through this check: Identify / IdentifyDataset, SelfCalibrate,
+    ClassicalCalibrate with apply, LoadCalibration, the stored calibration at start. A
+    calibration is refused when its identification found it not identifiable (the
+    ``identifiable`` flag an identification records, else a verdict other than "ok")."""
+    flag = cal.extra.get("identifiable") if isinstance(cal.extra, dict) else None
+    verdict = cal.identifiability or ""
+    if (
+        flag is False
+        or verdict.startswith("not identifiable")
+        or (flag is None and verdict not in ("", "ok"))
+    ):
+        return f"refused to apply: {verdict or 'not identifiable'}"
+    return ""
 
 
 def kinematics_of(cal: Calibration) -> KinematicParameters:
@@ -167,8 +192,11 @@ class CalibrationState:
         self._drift_cache: tuple[Calibration, tuple[Any, ...], DriftFit | None] | None = None
 
     def load(self) -> Calibration | None:
-        """Make the store's calibration active (CalibrationFileError if it is not physical)."""
+        """Make the store's calibration active (CalibrationFileError if it is not physical,
+        NotDetermined if its data did not determine it)."""
         cal = self.store.load()
+        if cal is not None and activation_refusal(cal):
+            raise NotDetermined(activation_refusal(cal))
         if cal is not None:
             with self.lock:
                 self.active, self.active_path = cal, str(self.store.active_path)
@@ -191,7 +219,12 @@ class CalibrationState:
             return self.active, self.active_path
 
     def activate(self, cal: Calibration, path: str | None = None) -> str:
-        """Make `cal` active: stored atomically (history kept) unless `path` says where it is."""
+        """Make `cal` active: stored atomically (history kept) unless `path` says where it is.
+
+        NotDetermined (nothing stored, nothing changed) if `activation_refusal` refuses it."""
+        problem = activation_refusal(cal)
+        if problem:
+            raise NotDetermined(problem)
         with self.lock:
             if path is None:
                 path = str(self.store.save(cal, self.known_limits()))
