@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from xyt_common.guard import guard_cancel, guard_execute, guard_goal
 from xyt_common.rclpy_fixes import SafeActionServer
+from xyt_common.serving import Busy, request_problem
 from xyt_core.model.kinematics import UnreachableError, image_to_robot
 from xyt_core.model.paper import SELF_CALIBRATION_POSES
 from xyt_core.protocol.drift import DRIFT_COMPONENTS, DriftObservation
@@ -81,7 +82,13 @@ class CalibrationActions:
                 node,
                 action_type,
                 f"{NS}/{name}",
-                guard_execute(node, name, self._guarded(action_type, execute), action_type.Result),
+                guard_execute(
+                    node,
+                    name,
+                    self._guarded(action_type, execute),
+                    action_type.Result,
+                    check=request_problem,
+                ),  # fmt: skip
                 goal_callback=guard_goal(node, name),
                 cancel_callback=guard_cancel(node, name),
                 callback_group=group,
@@ -91,7 +98,11 @@ class CalibrationActions:
             IdentifyDataset,
             f"{NS}/identify_dataset",
             guard_execute(
-                node, "identify_dataset", self._execute_identify_dataset, IdentifyDataset.Result
+                node,
+                "identify_dataset",
+                self._execute_identify_dataset,
+                IdentifyDataset.Result,
+                check=request_problem,
             ),
             goal_callback=guard_goal(node, "identify_dataset"),
             cancel_callback=guard_cancel(node, "identify_dataset"),
@@ -115,7 +126,7 @@ class CalibrationActions:
                         if bag is not None:
                             self._stop_recording(bag, result)
             except Refused as exc:  # another sequence is running
-                return self._end(goal_handle, result, "abort", f"refused: {exc}")
+                return self._end(goal_handle, result, "abort", f"refused: busy: {exc}")
 
         return run
 
@@ -196,7 +207,10 @@ class CalibrationActions:
         progress: Callable[[ProgressEvent], None],
     ) -> Any:
         """`procedure(request)` on a new session; a failure's partial result goes in `result`."""
-        rig = RosRig(self.ctx.node, self.ctx.driver, self.ctx.inputs, self.ctx.p, goal_handle)
+        rig = RosRig(
+            self.ctx.node, self.ctx.driver, self.ctx.inputs, self.ctx.p, goal_handle,
+            self.ctx.stopping,
+        )  # fmt: skip
         session = CalibrationSession(
             sequence,
             rig,
@@ -309,6 +323,8 @@ class CalibrationActions:
     def _calibrated(self, goal_handle: Any, result: Any, out: Any) -> Any:
         result.calibration = self.ctx.outputs.calibration_msg(out.calibration)
         result.dataset_path, result.report_path = out.dataset_path, out.report_path
+        if out.not_applied:  # apply refused by the activation gate: aborted, the data kept
+            return self._end(goal_handle, result, "abort", out.message)
         result.message = out.message
         goal_handle.succeed()
         return result
@@ -425,11 +441,14 @@ class CalibrationActions:
         result.calibration = self.ctx.outputs.calibration_msg(None)
         try:
             ctx = self.ctx
-            outcome = identify_dataset(
-                request, ctx.roots, ctx.state, ctx.runner, timeout=ctx.p["identify_timeout"],
-                cancelled=lambda: goal_handle.is_cancel_requested, progress=progress,
-                error_model=ctx.p["error_model"], repeatability=repeatability(ctx.p),
-            )  # fmt: skip
+            with ctx.identifications.admit():  # beyond the bound: "refused: busy: ..."
+                outcome = identify_dataset(
+                    request, ctx.roots, ctx.state, ctx.runner, timeout=ctx.p["identify_timeout"],
+                    cancelled=lambda: goal_handle.is_cancel_requested, progress=progress,
+                    error_model=ctx.p["error_model"], repeatability=repeatability(ctx.p),
+                )  # fmt: skip
+        except Busy as exc:
+            return self._end(goal_handle, result, "abort", f"refused: {exc}")
         except Cancelled as exc:
             return self._end(goal_handle, result, "cancel", str(exc))
         result.success = outcome.success
@@ -461,7 +480,10 @@ class CalibrationActions:
             raise ProcedureError(f"target unreachable: {exc}") from exc
         feedback = MoveToolTip.Feedback(stage="move")
         goal_handle.publish_feedback(feedback)
-        rig = RosRig(self.ctx.node, self.ctx.driver, self.ctx.inputs, self.ctx.p, goal_handle)
+        rig = RosRig(
+            self.ctx.node, self.ctx.driver, self.ctx.inputs, self.ctx.p, goal_handle,
+            self.ctx.stopping,
+        )  # fmt: skip
         joints = UnidirectionalRig(rig, self.ctx.p["approach_margin"]).move(x, y, goal.theta)
         result.x, result.y, result.theta = joints.x, joints.y, joints.theta
         result.u = result.v = result.error_m = math.nan

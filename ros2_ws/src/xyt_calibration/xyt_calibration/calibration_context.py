@@ -11,12 +11,24 @@ from dataclasses import dataclass
 from typing import Any
 
 from rclpy.node import Node
+from xyt_common.serving import Admission
 from xyt_core.protocol.session import IdentificationRunner
 from xyt_core.protocol.state import CalibrationState
 from xyt_core.records.data_roots import DataRoots
 
 from xyt_calibration.calibration_io import Driver, Inputs
 from xyt_calibration.calibration_outputs import Outputs
+
+
+class Stopping:
+    """Why the node is stopping ('' while it is not): a running sequence's rig sees it
+    (`calibration_io.RosRig.cancelled`) and ends the goal aborted with this reason."""
+
+    def __init__(self) -> None:
+        self.reason = ""
+
+    def __call__(self) -> str:
+        return self.reason
 
 
 @dataclass(frozen=True)
@@ -33,6 +45,10 @@ class CalibrationContext:
     state: CalibrationState  #: the active calibration and the sequence running
     outputs: Outputs  #: the publishers
     runner: IdentificationRunner  #: identification in a worker thread
+    #: Identify and IdentifyDataset in progress, bounded (`dataset_identify.AT_ONCE`)
+    identifications: Admission
+    #: set on SIGINT / SIGTERM (`CalibrationNode.stop_sequences`)
+    stopping: Stopping
 
     def log(self) -> Any:
         """The node's logger."""

@@ -34,6 +34,7 @@ from std_srvs.srv import Trigger
 from xyt_common import requests
 from xyt_common.guard import guard_subscription
 from xyt_common.rclpy_fixes import SafeActionClient
+from xyt_common.serving import create_client
 from xyt_core.design.bench_time import LatencyLog
 from xyt_core.model.kinematics import JointLimits
 from xyt_core.model.names import JOINT_NAMES
@@ -212,9 +213,9 @@ class Driver:
         self.move_client = SafeActionClient(
             node, MoveJoints, "/xyt/move_joints", callback_group=group
         )
-        self.stop_client = node.create_client(Trigger, "/xyt/stop", callback_group=group)
-        self.info_client = node.create_client(
-            GetControllerInfo, "/xyt/controller_info", callback_group=group
+        self.stop_client = create_client(node, Trigger, "/xyt/stop", callback_group=group)
+        self.info_client = create_client(
+            node, GetControllerInfo, "/xyt/controller_info", callback_group=group
         )
         self.known_limits: JointLimits | None = None
 
@@ -256,6 +257,10 @@ class Driver:
         return self.known_limits
 
 
+class ShuttingDown(ProcedureError):
+    """The node is stopping (SIGINT / SIGTERM) while a sequence runs."""
+
+
 class RosRig:
     """`rig.PipelinedRig` and `rig.BenchClock` on the graph: MoveJoints goals and
     settled-frame centroids (``xyt_core.protocol.rig``).
@@ -275,9 +280,16 @@ class RosRig:
     """
 
     def __init__(
-        self, node: Node, driver: Driver, inputs: Inputs, p: dict[str, Any], goal_handle: Any = None
+        self,
+        node: Node,
+        driver: Driver,
+        inputs: Inputs,
+        p: dict[str, Any],
+        goal_handle: Any = None,
+        stopping: Callable[[], str] = lambda: "",
     ) -> None:
         self.node = node
+        self.stopping = stopping  # non-empty: the node is shutting down, and why
         self.driver = driver
         self.inputs = inputs
         self.p = p
@@ -307,6 +319,12 @@ class RosRig:
         return (self.last_frame_ns - self.first_move_ns) * 1e-9
 
     def cancelled(self) -> bool:
+        """Whether the goal's cancel was requested; ShuttingDown (a ProcedureError: the goal
+        ends aborted, its samples kept) once the node is stopping. Every wait of the rig and
+        of the procedures asks this, so a signal ends a sequence within one poll."""
+        reason = self.stopping()
+        if reason:
+            raise ShuttingDown(reason)
         return self.goal_handle is not None and self.goal_handle.is_cancel_requested
 
     def _wait(

@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
+import time
 from typing import Any
 
 from rcl_interfaces.msg import SetParametersResult
@@ -37,15 +39,17 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Temperature
+from xyt_common.instance_lock import STORE_LOCK_NAME, InstanceLock
 from xyt_common.rclpy_fixes import SideNode
+from xyt_common.serving import Admission
 from xyt_core.protocol.session import IdentificationRunner
-from xyt_core.protocol.state import CalibrationState
+from xyt_core.protocol.state import CalibrationState, NotDetermined
 from xyt_core.records.calibration import CalibrationFileError
 from xyt_core.records.data_roots import DataRoots
 from xyt_core.records.store import CalibrationStore
 
 from xyt_calibration.calibration_actions import CalibrationActions
-from xyt_calibration.calibration_context import CalibrationContext
+from xyt_calibration.calibration_context import CalibrationContext, Stopping
 from xyt_calibration.calibration_io import Driver, Inputs
 from xyt_calibration.calibration_outputs import Outputs
 from xyt_calibration.calibration_params import (
@@ -56,8 +60,13 @@ from xyt_calibration.calibration_params import (
     directory,
 )
 from xyt_calibration.calibration_services import CalibrationServices
+from xyt_calibration.dataset_identify import IDENTIFICATIONS_AT_ONCE
 
 NODE_NAME = "calibration_node"
+#: [s] longest a SIGINT / SIGTERM waits for a running sequence to end with its result
+STOP_WAIT_S = 20.0
+#: [s] after the sequence ended, for its result response to leave
+RESULT_GRACE_S = 0.5
 __all__ = ["NODE_NAME", "PARAMETERS", "CalibrationNode", "main"]
 
 
@@ -69,6 +78,17 @@ class CalibrationNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.p: dict[str, Any] = {}
         self.p = declare_parameters(self)
+        # the data roots, fixed for the node's life (the parameters are read-only)
+        roots = DataRoots(
+            {root: directory(self.p, param) for root, param in DATA_ROOTS.items()},
+            default="store",
+            create=True,
+        )
+        # one node per store: a second one beside a live holder ends start-up naming it
+        self._store_lock = InstanceLock(
+            roots.roots["store"] / STORE_LOCK_NAME, self.get_fully_qualified_name(),
+            what=f"the calibration store {roots.roots['store']}",
+        ).acquire()  # fmt: skip
         # /clock, joint states, centroids and session recording on a light side node:
         # on this node's executor they would delay every action and service answer
         side = SideNode(self)
@@ -77,12 +97,6 @@ class CalibrationNode(Node):
         group = ReentrantCallbackGroup()
         inputs = Inputs(self, side.node)
         driver = Driver(self, group, lambda: self.p["service_timeout"])
-        # the data roots, fixed for the node's life (the parameters are read-only)
-        roots = DataRoots(
-            {root: directory(self.p, param) for root, param in DATA_ROOTS.items()},
-            default="store",
-            create=True,
-        )
         known = lambda: driver.known_limits  # noqa: E731 - asked when used
         self._temperature_k = math.nan  # [K] the bench's, for the drift model
         if self.p["temperature_topic"]:
@@ -97,7 +111,8 @@ class CalibrationNode(Node):
         # the one state the services and actions share (the node reads it through ctx too)
         self.ctx = CalibrationContext(
             self, self.p, group, side, inputs, driver, roots, state, outputs,
-            IdentificationRunner(),
+            IdentificationRunner(), Admission("identifications", IDENTIFICATIONS_AT_ONCE),
+            Stopping(),
         )  # fmt: skip
         self.calibration_services = CalibrationServices(self.ctx)
         self.calibration_actions = CalibrationActions(self.ctx)
@@ -126,7 +141,7 @@ class CalibrationNode(Node):
                 self.get_logger().info(
                     f"loaded the {cal.method} calibration from {self.ctx.state.active_path}"
                 )
-        except CalibrationFileError as exc:  # not physical, not YAML, ...: not made active
+        except (CalibrationFileError, NotDetermined) as exc:  # not physical, undetermined, ...
             self.get_logger().error(f"stored calibration not made active: {exc}")
         self.ctx.outputs.publish_calibration()
         self.ctx.outputs.publish_drift_history()
@@ -163,10 +178,29 @@ class CalibrationNode(Node):
         self._limits_timer.cancel()
         self.ctx.outputs.publish_robot_description()
 
+    def stop_sequences(self, signal_name: str, timeout: float = STOP_WAIT_S) -> None:
+        """On SIGINT / SIGTERM (`node_runner.run_node`'s on_stop, the node still spinning):
+        a running sequence ends aborted, saying why and where its samples are, its session
+        bag flushed and closed; waits for that at most `timeout` s."""
+        self.ctx.stopping.reason = f"calibration_node shutting down ({signal_name})"
+        running = self.ctx.state.busy
+        if running is None:
+            return
+        self.get_logger().warning(f"{self.ctx.stopping.reason}: ending {running}")
+        idle, deadline = threading.Event(), time.monotonic() + timeout
+        while self.ctx.state.busy is not None and time.monotonic() < deadline:
+            idle.wait(0.05)
+        if self.ctx.state.busy is not None:
+            self.get_logger().error(f"{running} did not end within {timeout:g} s")
+            return
+        # the result goes out on an executor task scheduled as the goal ended
+        idle.wait(RESULT_GRACE_S)
+
     def destroy_node(self) -> None:
         self.ctx.runner.shutdown()
         self.ctx.side.stop()
         super().destroy_node()
+        self._store_lock.release()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -180,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
         CalibrationNode,
         argv,
         threads=8,
+        on_stop=lambda node, signal_name: node.stop_sequences(signal_name),
     )
 
 

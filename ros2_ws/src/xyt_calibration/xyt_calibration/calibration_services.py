@@ -15,9 +15,11 @@ from typing import Any
 
 import numpy as np
 from xyt_common.guard import guard_service
+from xyt_common.serving import create_service, request_problem
 from xyt_core.model.kinematics import JointLimits, UnreachableError
 from xyt_core.model.prediction import ToolTipPrediction, predict_joints, predict_tool_tip
 from xyt_core.model.uncertainty import Repeatability
+from xyt_core.protocol.state import NotDetermined
 from xyt_core.records.calibration import Calibration, calibration_yaml, read_calibration
 from xyt_core.records.calibration_checks import CalibrationError
 from xyt_core.records.data_roots import DataPathError
@@ -103,8 +105,9 @@ class CalibrationServices:
             (ForwardKinematics, "forward_kinematics", self._on_forward_kinematics),
             (InverseKinematics, "inverse_kinematics", self._on_inverse_kinematics),
         ):
-            node.create_service(
-                srv_type, f"{NS}/{name}", guard_service(node, name, callback),
+            create_service(
+                node, srv_type, f"{NS}/{name}",
+                guard_service(node, name, callback, check=request_problem),
                 callback_group=self.ctx.group,
             )  # fmt: skip
 
@@ -112,11 +115,12 @@ class CalibrationServices:
         req = IdentifyRequest(
             request.method, request.dataset_path, request.scale, int(request.seed), request.apply
         )
-        outcome = identify_dataset(
-            req, self.ctx.roots, self.ctx.state, self.ctx.runner,
-            timeout=self.ctx.p["identify_timeout"], max_rows=MAX_SERVICE_ROWS,
-            error_model=self.ctx.p["error_model"], repeatability=repeatability(self.ctx.p),
-        )  # fmt: skip
+        with self.ctx.identifications.admit():  # beyond the bound: "busy: ..." at once
+            outcome = identify_dataset(
+                req, self.ctx.roots, self.ctx.state, self.ctx.runner,
+                timeout=self.ctx.p["identify_timeout"], max_rows=MAX_SERVICE_ROWS,
+                error_model=self.ctx.p["error_model"], repeatability=repeatability(self.ctx.p),
+            )  # fmt: skip
         response.success, response.message = outcome.success, outcome.message
         response.calibration = self.ctx.outputs.calibration_msg(outcome.calibration)
         return response
@@ -142,7 +146,12 @@ class CalibrationServices:
             response.success = False
             response.message = bounded(f"refused: {exc}")
             return response
-        self.ctx.state.activate(cal, str(path))
+        try:
+            self.ctx.state.activate(cal, str(path))
+        except NotDetermined as exc:  # the one activation gate, as Identify(apply)
+            response.success = False
+            response.message = bounded(str(exc))
+            return response
         response.success = True
         response.message = bounded(f"loaded the {cal.method} calibration from {bounded_path(path)}")
         response.calibration = self.ctx.outputs.calibration_msg(cal)

@@ -21,7 +21,7 @@ from xyt_core.protocol.run_classical import classical_model_for
 from xyt_core.protocol.run_common import dataset_centroid_sigma, summary_line
 from xyt_core.protocol.servo import servoed_joints
 from xyt_core.protocol.session import IdentificationRunner
-from xyt_core.protocol.state import MODEL_METHODS, CalibrationState
+from xyt_core.protocol.state import MODEL_METHODS, CalibrationState, NotDetermined
 from xyt_core.records.calibration import Calibration
 from xyt_core.records.calibration_checks import CalibrationError
 from xyt_core.records.data_roots import DataPathError, DataRoots
@@ -34,6 +34,10 @@ MAX_BAG_BYTES = 1 << 30
 #: evolution takes about 1 s on a loaded 2-core machine (1081 rows: 0.1 s, 200 000: 3.7 s);
 #: a larger one is refused, naming the identify_dataset action (docs/conventions.md)
 MAX_SERVICE_ROWS = 50_000
+#: identifications (Identify calls and IdentifyDataset goals together) in progress at once:
+#: the runner's two workers and two waiting; the next is refused "busy: ..." at once, and
+#: the node's other four executor threads keep answering kinematics and the rest
+IDENTIFICATIONS_AT_ONCE = 4
 
 
 @dataclass(frozen=True)
@@ -207,10 +211,11 @@ def _identify_checked(
         cal, _model = classical_model_for(state, error_model, cal, arrays, sigma, repeatability)
         notes.append(_model_note(cal, error_model))
     state.remember(cal)
-    if req.apply and not ident.identifiable:
-        return IdentifyOutcome(False, bounded(f"refused to apply: {cal.identifiability}"), cal)
     if req.apply:
-        state.activate(cal)
+        try:
+            state.activate(cal)
+        except NotDetermined as exc:  # the one activation gate (`state.activation_refusal`)
+            return IdentifyOutcome(False, bounded(str(exc)), cal)
     message = (
         summary_line(cal)
         + f" from {cal.measurement_count} measurements; {cal.identifiability}"

@@ -188,3 +188,49 @@ def test_safe_action_server_answers_a_goal_expired_before_its_result_is_set():
     assert result.done() and result.result().status == GoalStatus.STATUS_ABORTED
     assert result.result().result.message == "aborted"
     assert not server._result_futures and not server._goal_handles  # forgotten after all
+
+
+class _FakeFuture:
+    def __init__(self) -> None:
+        self._done, self._value, self._callbacks = False, None, []
+
+    def add_done_callback(self, cb) -> None:
+        self._callbacks.append(cb)
+        if self._done:
+            cb(self)
+
+    def done(self) -> bool:
+        return self._done
+
+    def result(self):
+        return self._value
+
+    def set_result(self, value) -> None:
+        self._done, self._value = True, value
+        for cb in self._callbacks:
+            cb(self)
+
+
+class _StatusLostHandle:
+    """A goal handle whose status never arrives and whose first result answer is lost."""
+
+    status = 0  # unknown: the status message was lost too
+
+    def __init__(self) -> None:
+        self.asked = 0
+
+    def get_result_async(self):
+        self.asked += 1
+        future = _FakeFuture()
+        if self.asked > 1:
+            future.set_result("the result")
+        return future
+
+
+def test_a_lost_result_is_asked_for_again_within_the_timeout_even_without_a_status():
+    """The result's first answer and the goal's status both lost: a move_timeout shorter
+    than RESULT_RESEND_EVERY still asks again (a third of the timeout) instead of waiting
+    it out for nothing."""
+    handle = _StatusLostHandle()
+    assert requests.wait_result(handle, 3.0, "move result", poll=0.01) == "the result"
+    assert handle.asked == 2

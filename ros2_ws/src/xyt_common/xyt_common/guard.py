@@ -7,12 +7,15 @@ handle the errors they expect; these wrappers are the backstop for the rest
 gets an answer naming what went wrong, the traceback goes to the node's log, and
 the node keeps serving.
 
-- `guard_service(node, name, callback)`: a service callback that answers a
+- `guard_service(node, name, callback, check=...)`: a service callback that answers a
   failed response (``success = False``, ``message`` = the bounded reason);
   every answer's ``message`` is also cut to `REPLY_LIMIT` characters (a reason
   that echoes a giant request field never goes back whole).
-- `guard_execute(node, name, execute, result_type)`: an action execute callback
-  that aborts the goal with ``result.message`` = the reason.
+- `guard_execute(node, name, execute, result_type, check=...)`: an action execute
+  callback that aborts the goal with ``result.message`` = the reason.
+- Both answer `serving.Busy` with its reason ("busy: ..."; a goal "refused: busy: ..."),
+  and with `check` (`serving.request_problem`) refuse a request or goal whose fields it
+  finds unusable before the callback sees it.
 - `guard_goal` / `guard_cancel`: goal and cancel callbacks (a failing goal
   callback rejects, a failing cancel callback accepts: the stages are stopped by
   the execute callback seeing the cancel request).
@@ -33,6 +36,8 @@ from typing import Any
 
 from rclpy.action import CancelResponse, GoalResponse
 from xyt_core.records.text import MESSAGE_LIMIT, bounded
+
+from xyt_common.serving import Busy
 
 __all__ = [
     "REPLY_LIMIT",
@@ -67,52 +72,84 @@ def _log(node: Any, what: str, exc: BaseException) -> None:
         pass
 
 
-def guard_service(node: Any, name: str, callback: Callable[[Any, Any], Any]) -> Callable:
-    """`callback(request, response)` that answers a failed response instead of raising."""
+def _refusal(response: Any, message: str) -> Any:
+    if hasattr(response, "success"):
+        response.success = False
+    if hasattr(response, "message"):
+        response.message = bounded(message)
+    return response
+
+
+def guard_service(
+    node: Any,
+    name: str,
+    callback: Callable[[Any, Any], Any],
+    *,
+    check: Callable[[Any], str] | None = None,
+) -> Callable:
+    """`callback(request, response)` that answers a failed response instead of raising;
+    `check(request)` non-empty: refused with that reason, the callback not called."""
 
     @functools.wraps(callback)
     def guarded(request: Any, response: Any) -> Any:
         try:
+            problem = check(request) if check is not None else ""
+            if problem:
+                return _refusal(response, f"refused: {problem}")
             answer = callback(request, response)
             message = getattr(answer, "message", None)
             if isinstance(message, str) and len(message) > REPLY_LIMIT:
                 answer.message = bounded(message, REPLY_LIMIT)
             return answer
+        except Busy as exc:  # work that cannot be queued: refused at once, with what runs
+            return _refusal(response, str(exc))
         except Exception as exc:  # noqa: BLE001 - every request gets an answer
             _log(node, f"service {name}", exc)
             try:
                 fresh = type(response)()
             except Exception:  # noqa: BLE001
                 fresh = response
-            if hasattr(fresh, "success"):
-                fresh.success = False
-            if hasattr(fresh, "message"):
-                fresh.message = bounded(f"internal error in {name}: {describe(exc)}")
-            return fresh
+            return _refusal(fresh, f"internal error in {name}: {describe(exc)}")
 
     return guarded
 
 
+def _abort(node: Any, name: str, goal_handle: Any, result: Any, message: str) -> Any:
+    if hasattr(result, "message"):
+        result.message = bounded(message)
+    try:
+        if goal_handle.is_active:
+            goal_handle.abort()
+    except Exception as inner:  # noqa: BLE001 - already ended: the result still goes
+        _log(node, f"action {name} (abort)", inner)
+    return result
+
+
 def guard_execute(
-    node: Any, name: str, execute: Callable[[Any], Any], result_type: Callable[[], Any]
+    node: Any,
+    name: str,
+    execute: Callable[[Any], Any],
+    result_type: Callable[[], Any],
+    *,
+    check: Callable[[Any], str] | None = None,
 ) -> Callable:
-    """`execute(goal_handle)` that aborts the goal with the reason instead of raising."""
+    """`execute(goal_handle)` that aborts the goal with the reason instead of raising;
+    `check(goal)` non-empty: aborted at once with "refused: <reason>"."""
 
     @functools.wraps(execute)
     def guarded(goal_handle: Any) -> Any:
         try:
+            problem = check(goal_handle.request) if check is not None else ""
+            if problem:
+                node.get_logger().warning(f"{name} goal refused: {bounded(problem)}")
+                return _abort(node, name, goal_handle, result_type(), f"refused: {problem}")
             return execute(goal_handle)
+        except Busy as exc:
+            return _abort(node, name, goal_handle, result_type(), f"refused: {exc}")
         except Exception as exc:  # noqa: BLE001 - every goal ends, with its reason
             _log(node, f"action {name}", exc)
-            result = result_type()
-            if hasattr(result, "message"):
-                result.message = bounded(f"internal error in {name}: {describe(exc)}")
-            try:
-                if goal_handle.is_active:
-                    goal_handle.abort()
-            except Exception as inner:  # noqa: BLE001 - already ended: the result still goes
-                _log(node, f"action {name} (abort)", inner)
-            return result
+            message = f"internal error in {name}: {describe(exc)}"
+            return _abort(node, name, goal_handle, result_type(), message)
 
     return guarded
 

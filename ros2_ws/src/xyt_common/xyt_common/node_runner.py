@@ -105,14 +105,20 @@ def run_node(
     threads: int = 2,
     single_threaded: bool = False,
     on_exit: Callable[[Any], None] | None = None,
+    on_stop: Callable[[Any, str], None] | None = None,
 ) -> int:
     """Parse `--help`, build the node, spin it until Ctrl-C; return the exit code.
 
     `make_node` raising any exception (bad parameters, a port that cannot be
-    opened) ends start-up with its message and exit code 2, never a traceback.
-    `on_exit(node)` runs before the node is destroyed (stop stages, close files).
-    `single_threaded` spins a SingleThreadedExecutor (callbacks that never block),
-    else a MultiThreadedExecutor of `threads` threads.
+    opened, a resource another node holds) ends start-up with its message and exit
+    code 2, never a traceback. `on_exit(node)` runs before the node is destroyed (stop
+    stages, close files). `single_threaded` spins a SingleThreadedExecutor (callbacks
+    that never block), else a MultiThreadedExecutor of `threads` threads.
+
+    `on_stop(node, signal_name)`: on SIGINT or SIGTERM, called while the node still spins
+    (its goals can still end and send their results; rclpy's own handlers, which shut
+    the context down at once, are not installed): a node ends what runs, within its own
+    bound. A second signal cuts it short.
     """
     import rclpy
     from rclpy.executors import (
@@ -120,12 +126,16 @@ def run_node(
         MultiThreadedExecutor,
         SingleThreadedExecutor,
     )
+    from rclpy.signals import SignalHandlerOptions
 
     from xyt_common.rclpy_fixes import spin
 
     args = list(sys.argv if argv is None else argv)
     parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.parse_args(rclpy.utilities.remove_ros_args(args)[1:])
+    if on_stop is not None:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        return _run_stoppable(prog, make_node, threads, on_exit, on_stop)
     rclpy.init(args=args)
     try:
         node = make_node()
@@ -142,6 +152,61 @@ def run_node(
         spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    finally:
+        try:
+            if on_exit is not None:
+                on_exit(node)
+        finally:
+            executor.shutdown(timeout_sec=2.0)
+            node.destroy_node()
+            rclpy.try_shutdown()
+    return 0
+
+
+def _run_stoppable(
+    prog: str,
+    make_node: Callable[[], Any],
+    threads: int,
+    on_exit: Callable[[Any], None] | None,
+    on_stop: Callable[[Any, str], None],
+) -> int:
+    """`run_node` with `on_stop`: the executor spins on a thread, the main thread waits for
+    SIGINT / SIGTERM (or the spin's end), then `on_stop`, then the usual clean-up."""
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+
+    from xyt_common.rclpy_fixes import spin
+
+    try:
+        node = make_node()
+    except Exception as exc:  # noqa: BLE001 - a refused start-up ends with its reason
+        print(f"{prog}: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return EXIT_BAD_PARAMETERS
+    stop, received = threading.Event(), []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        if stop.is_set():  # a second signal: no more waiting
+            raise KeyboardInterrupt
+        received.append(signal.Signals(signum).name)
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+    executor = MultiThreadedExecutor(num_threads=threads)
+    executor.add_node(node)
+    spinner = threading.Thread(target=spin, args=(executor,), name="spin", daemon=True)
+    spinner.start()
+    watch_parent(_interrupt_self)
+    try:
+        while not stop.wait(0.5) and spinner.is_alive():
+            pass
+        if received and spinner.is_alive():
+            on_stop(node, received[0])
+    except KeyboardInterrupt:
+        pass
+    except Exception as exc:  # noqa: BLE001 - the clean-up below still runs
+        print(f"{prog}: stopping failed: {exc!r}", file=sys.stderr)
     finally:
         try:
             if on_exit is not None:

@@ -25,6 +25,8 @@ from typing import Any
 from rclpy.action import ActionClient, ActionServer
 from rclpy.node import Node
 
+from xyt_common.serving import action_qos
+
 
 class SafeActionClient(ActionClient):
     """rclpy's ActionClient with its request bookkeeping serialised.
@@ -40,6 +42,8 @@ class SafeActionClient(ActionClient):
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
+        for key, qos in action_qos().items():  # the project's request queue (serving)
+            kwargs.setdefault(key, qos)
         super().__init__(*args, **kwargs)
         self._xyt_lock = threading.RLock()
 
@@ -82,6 +86,8 @@ class SafeActionServer(ActionServer):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("result_timeout", self.RESULT_TIMEOUT_S)
+        for key, qos in action_qos().items():  # the project's request queue (serving)
+            kwargs.setdefault(key, qos)
         super().__init__(*args, **kwargs)
 
     async def _execute_expire_goals(self, expired_goals: Any) -> None:

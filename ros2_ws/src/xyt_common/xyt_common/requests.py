@@ -80,8 +80,13 @@ def wait_result(
     would then last the whole timeout. It is a query, safe to repeat: the request is sent
     again once the goal's status (a topic of its own) has said the goal ended and no
     result came within `resend_after` s, and every `resend_every` s in any case (a lost
-    status). The first answer wins. `abort` as in `wait_future`.
+    status), at most a third of `timeout` apart, so that a lost first answer is asked for
+    again at least twice before the wait gives up. The first answer wins. `abort` as in
+    `wait_future`. The one result wait of the project: calibration_node's moves, the
+    `calibrate` CLI, the test harness and the benchmarks use it.
     """
+    if timeout is not None:
+        resend_every = min(resend_every, max(timeout / 3.0, poll))
     answered = threading.Event()
     futures: list[Any] = []
 

@@ -223,9 +223,9 @@ def test_a_second_goal_while_one_runs_is_refused_and_cancel_stops_short(rig):
     rig.wait_motion(start)
     second = rig.controller.move(start)
     assert second.status is Status.ABORTED and second.refused
-    assert second.message == "refused: another move is running"
+    assert second.message == "refused: busy: another move is running"
     ref = rig.controller.reference([True, True, True])
-    assert ref.message == "refused: another move is running"
+    assert ref.message == "refused: busy: another move is running"
     assert rig.moving() and not running.done()  # the running goal was not disturbed
     assert not rig.controller.cancel(object())  # another goal's token: nothing happens
     assert rig.controller.cancel(token)
@@ -297,7 +297,7 @@ def test_unreferenced_axes_are_refused_and_referencing_them_again_works(rig):
     referencing = rig.pool.submit(rig.controller.reference, [True, False, False], token=token)
     wait_for(lambda: rig.controller.busy == "reference", what="the reference goal")
     second = rig.controller.reference([False, True, False])
-    assert second.message == "refused: another reference move is running"
+    assert second.message == "refused: busy: another reference move is running"
     assert rig.controller.cancel(token)
     out = _result(referencing)
     assert out.status is Status.CANCELED, out.message

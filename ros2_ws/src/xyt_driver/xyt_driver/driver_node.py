@@ -53,6 +53,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
+from xyt_common.instance_lock import InstanceLock, InstanceLockError, port_lock_path
 from xyt_common.node_runner import parameter_help, run_node
 from xyt_common.rclpy_fixes import guard_lifecycle_transitions
 
@@ -80,6 +81,11 @@ class DriverNode(LifecycleNode):
             )
         self.config = DriverConfig.from_parameters(
             {name: self.get_parameter(name).value for name in PARAMETERS}
+        )
+        # one driver per serial port: beside a live holder start-up ends, naming it
+        self._port_locks = _lock_ports(
+            [self.config[f"{axis}_port"] for axis in ("x", "y", "theta")],
+            self.get_fully_qualified_name(),
         )
         self._poll_now = threading.Event()  # a move or a stop went out: sample at once
         # unopened until configure (which attaches a fresh one): joints and ports to report
@@ -350,6 +356,22 @@ class DriverNode(LifecycleNode):
     def destroy_node(self) -> None:
         self._stop_polling()
         super().destroy_node()
+        for lock in self._port_locks:
+            lock.release()
+
+
+def _lock_ports(ports: list[str], owner: str) -> list[InstanceLock]:
+    """An `InstanceLock` on each distinct port (all or none: InstanceLockError names the
+    holder of the first one that is taken)."""
+    locks: list[InstanceLock] = []
+    try:
+        for port in dict.fromkeys(p.strip() for p in ports):
+            locks.append(InstanceLock(port_lock_path(port), owner, what=f"port {port}").acquire())
+    except InstanceLockError:
+        for lock in locks:
+            lock.release()
+        raise
+    return locks
 
 
 #: [s] the interpreter's GIL switch interval in the driver (Python's default: 5 ms). Each

@@ -515,7 +515,7 @@ class MotionController:
                 return None, self._disabled_reason()
             if self._goal is not None:
                 running = "move" if self._goal.kind == "move" else "reference move"
-                return None, f"another {running} is running"
+                return None, f"busy: another {running} is running"
             self._goal = _Goal(kind, token)
             return self._goal, ""
 

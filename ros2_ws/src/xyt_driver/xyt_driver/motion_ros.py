@@ -27,6 +27,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 from xyt_common.guard import guard_cancel, guard_execute, guard_goal, guard_service
 from xyt_common.rclpy_fixes import SafeActionServer
+from xyt_common.serving import create_service
 from xyt_interfaces.action import MoveJoints, Reference
 from xyt_interfaces.srv import GetControllerInfo
 
@@ -72,13 +73,15 @@ class MotionInterface:
             )
         ]
         self.services = [
-            node.create_service(
+            create_service(
+                node,
                 Trigger,
                 "/xyt/stop",
                 guard_service(node, "stop", self._on_stop),
                 callback_group=group,
             ),
-            node.create_service(
+            create_service(
+                node,
                 GetControllerInfo,
                 "/xyt/controller_info",
                 guard_service(node, "controller_info", self._on_info),

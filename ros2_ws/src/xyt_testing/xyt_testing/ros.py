@@ -28,6 +28,7 @@ from xyt_common.node_runner import PARENT_ENV
 from xyt_common.processes import executable_path, ros_args, stop_process
 from xyt_common.rclpy_fixes import SafeActionClient, SideNode
 from xyt_common.ros_domain import claim_domain_id
+from xyt_common.serving import create_client
 
 from xyt_testing.wait import DEFAULT_TIMEOUT, WaitTimeout, wait_for
 
@@ -155,7 +156,7 @@ class RosHarness:
             client = self._clients.get((kind, interface, name))
             if client is None:
                 if kind == "service":
-                    client = self.node.create_client(interface, name)
+                    client = create_client(self.node, interface, name)
                 else:
                     client = SafeActionClient(self.node, interface, name)
                 self._clients[(kind, interface, name)] = client
