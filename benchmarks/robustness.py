@@ -14,11 +14,18 @@
   session bag lost (`xyt_calibration.drills.kill9_session`).
 * identify_100k: benchmarks/identification.py's size_benchmark(100 000,
   "polished"): the slower method's seconds and the larger peak RSS.
+* burst: calibration_node (`xyt_calibration.busy_drills`) under 300 simultaneous
+  ForwardKinematics calls and 60 IdentifyDataset goals from 4 client nodes
+  (`xyt_testing.bursts`): per server {requests, answered, refused_busy, max_latency_s}
+  (answered counts the busy refusals too; target: every request answered).
+* second_instance: a second calibration_node on the same store: "refused" (the target:
+  it ends at start naming the holder) or "served".
 
     source scripts/env.sh && python benchmarks/robustness.py [--quick] [--no-kill9] [--no-size]
 
 `--quick`: every 10th request of each corpus, a 6-pose session killed at sample 3 and
-`identify_100k` at 10 000 measurements (its `n`): the same code paths.
+`identify_100k` at 10 000 measurements (its `n`): the same code paths (the bursts and the
+second instance are cheap and run in full).
 
 Last line: one JSON object.
 """
@@ -119,6 +126,44 @@ def _vision(ros, every: int = 1):
     return tally, alive
 
 
+#: the bursts: simultaneous requests per server, from this many client nodes
+FK_BURST, GOAL_BURST, BURST_CLIENTS = 300, 60, 4
+
+
+def _burst(work: Path, ros) -> tuple[dict, str]:
+    """calibration_node under the bursts, then a second instance on its store."""
+    from xyt_calibration.busy_drills import DATASET, busy_files, busy_node, second_instance
+    from xyt_interfaces.action import IdentifyDataset
+    from xyt_interfaces.srv import ForwardKinematics, GetCalibration
+    from xyt_testing.bursts import ClientPool, goal_burst, service_burst
+
+    ns = "/xyt_calibration"
+    files = busy_files(work / "busy")
+    node = busy_node(files)
+    try:
+        ros.call(GetCalibration, f"{ns}/get_calibration", GetCalibration.Request(), 120.0)
+        pool = ClientPool(ros.context, BURST_CLIENTS, "robustness_burst")
+        try:
+            fk = service_burst(
+                pool, ForwardKinematics, f"{ns}/forward_kinematics",
+                ForwardKinematics.Request(x=1e-3, y=-2e-3, theta=0.3), FK_BURST, 120.0,
+            )  # fmt: skip
+            goals = goal_burst(
+                pool, IdentifyDataset, f"{ns}/identify_dataset",
+                IdentifyDataset.Goal(method="self", dataset_path=DATASET, seed=1), GOAL_BURST,
+                240.0, warm_up=IdentifyDataset.Goal(method="warm-up"),
+            )  # fmt: skip
+        finally:
+            pool.close()
+        verdict, _ = second_instance(
+            files,
+            lambda: ros.call(GetCalibration, f"{ns}/get_calibration", GetCalibration.Request()),
+        )
+    finally:
+        node.stop()
+    return {"forward_kinematics": fk.as_dict(), "identify_dataset": goals.as_dict()}, verdict
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-kill9", action="store_true", help="skip the kill -9 session")
@@ -147,6 +192,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"calibration_node: {tally.sent} sent, {tally.refused} refused", flush=True)
             total.add(tally)
             deaths += not alive
+            burst, second = _burst(work, ros)
+            print(f"burst: {json.dumps(burst)}; second instance {second}", flush=True)
+            out.update(burst=burst, second_instance=second)
             for name, run in (("sim_stage", lambda: _stage(ros, "sim_stage", every=every)),
                               ("driver_node", lambda: _driver(ros, every)),
                               ("vision_node", lambda: _vision(ros, every))):  # fmt: skip

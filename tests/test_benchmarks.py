@@ -162,6 +162,8 @@ BENCHMARKS: dict[str, Row] = {
             "problems": list,
             "kill9": dict,
             "identify_100k": dict,
+            "burst": dict,
+            "second_instance": str,
         },
         seconds=90.0,
     ),

@@ -10,6 +10,9 @@ Each rule is its own test, so that a failure names the rule it breaks:
 - ``Repeatability`` is built in its home only (``xyt_core.model.uncertainty``: the class
   and ``Repeatability.from_settings``), so every run and node reads the stage's
   repeatability from the settings the same way;
+- every service and action server of the packages takes requests through
+  ``xyt_common.serving`` (its queue policy: docs/conventions.md, "Load"): no bare
+  ``node.create_service`` and no plain rclpy ``ActionServer`` / ``ActionClient``;
 - no reference to a tracker's issue by number in code or docs (the tracker is not part of
   the repository: the text says the reason itself). An upstream reference that names its
   repository (``owner/repo#123``) is fine.
@@ -229,6 +232,25 @@ def test_repeatability_is_built_in_its_home_only() -> None:
     assert not bad, (
         "build Repeatability with Repeatability.from_settings (xyt_core.model.uncertainty), "
         f"not by hand: {bad}"
+    )
+
+
+#: the modules that may create servers and action clients with rclpy's own calls
+SERVING_HOMES = {SRC / "xyt_common" / "xyt_common" / n for n in ("serving.py", "rclpy_fixes.py")}
+BARE_SERVER = re.compile(r"\.create_service\(|(?<![\w.])Action(Server|Client)\(")
+
+
+def test_every_server_takes_the_one_request_policy() -> None:
+    bad = []
+    for path in _package_modules().values():
+        if path in SERVING_HOMES or _in_test_dir(path):
+            continue
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            if BARE_SERVER.search(line) and not line.lstrip().startswith(("class ", "#")):
+                bad.append(f"{path.relative_to(ROOT)}:{n}")
+    assert not bad, (
+        "create services with xyt_common.serving.create_service and action servers / clients "
+        f"with rclpy_fixes.SafeActionServer / SafeActionClient (the request queue): {bad}"
     )
 
 

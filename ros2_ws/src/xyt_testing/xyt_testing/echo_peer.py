@@ -6,9 +6,10 @@ from __future__ import annotations
 import math
 
 import rclpy
-from rclpy.action import ActionServer
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from xyt_common.rclpy_fixes import SafeActionServer
+from xyt_common.serving import create_service
 from xyt_interfaces.action import MoveToolTip
 from xyt_interfaces.msg import Centroid
 from xyt_interfaces.srv import InverseKinematics
@@ -19,8 +20,8 @@ class EchoPeer(Node):
         super().__init__("xyt_echo_peer")
         self.pub = self.create_publisher(Centroid, "/test/centroid_echo", 10)
         self.create_subscription(Centroid, "/test/centroid", self.on_centroid, 10)
-        self.create_service(InverseKinematics, "/test/ik", self.on_ik)
-        ActionServer(self, MoveToolTip, "/test/move_tool_tip", self.on_goal)
+        create_service(self, InverseKinematics, "/test/ik", self.on_ik)
+        SafeActionServer(self, MoveToolTip, "/test/move_tool_tip", self.on_goal)
 
     def on_centroid(self, msg: Centroid) -> None:
         msg.u, msg.v = msg.u * 2.0, msg.v * 2.0
