@@ -177,12 +177,6 @@ def _run_stoppable(
 
     from xyt_common.rclpy_fixes import spin
 
-    try:
-        node = make_node()
-    except Exception as exc:  # noqa: BLE001 - a refused start-up ends with its reason
-        print(f"{prog}: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return EXIT_BAD_PARAMETERS
     stop, received = threading.Event(), []
 
     def on_signal(signum: int, _frame: Any) -> None:
@@ -193,6 +187,12 @@ def _run_stoppable(
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
+    try:
+        node = make_node()
+    except Exception as exc:  # noqa: BLE001 - a refused start-up ends with its reason
+        print(f"{prog}: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return EXIT_BAD_PARAMETERS
     executor = MultiThreadedExecutor(num_threads=threads)
     executor.add_node(node)
     spinner = threading.Thread(target=spin, args=(executor,), name="spin", daemon=True)

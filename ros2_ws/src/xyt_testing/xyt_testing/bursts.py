@@ -164,6 +164,8 @@ def goal_burst(
 
     with ThreadPoolExecutor(max_workers=n) as workers:
         list(workers.map(one, range(n)))
+    for client in clients:
+        client.destroy()
     return burst
 
 
