@@ -2,6 +2,7 @@
 
 - `SafeActionClient`: an ActionClient that never loses a goal, result or cancel response.
 - `SafeActionServer`: an ActionServer whose goal expiry cannot end the spin or drop a result.
+  Both take the project's request queue (`serving.action_qos`) unless told otherwise.
 - `spin`: `executor.spin()` that survives a subscription destroyed while spinning.
 - `Spinner`: one node spun on a background thread that survives a failing callback.
 - `take_over_clock`: a node's ROS clock set by the caller instead of by /clock.
