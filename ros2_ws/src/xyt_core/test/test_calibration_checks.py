@@ -198,7 +198,7 @@ def test_alias_bomb_in_extra_is_refused(tmp_path):
     assert bomb != ok
     p = tmp_path / "bomb.yaml"
     p.write_text(bomb)
-    with pytest.raises(CalibrationFileError, match="MAX_EXTRA_NODES"):
+    with pytest.raises(CalibrationFileError, match="aliases expanded"):  # the YAML loader's bound
         read_calibration(p)
 
 

@@ -49,9 +49,10 @@ from xyt_core.records.calibration_checks import (
     kind_of,
     validate,
 )
-from xyt_core.records.data_roots import atomic_write
+from xyt_core.records.data_roots import DataPathError, DataRoots, atomic_write
 from xyt_core.records.errors import read_text_file
 from xyt_core.records.text import bounded, bounded_path
+from xyt_core.records.yaml_files import YamlFileError, load_yaml
 
 if TYPE_CHECKING:
     from xyt_core.identification.extended_model import ExtendedModel
@@ -410,24 +411,32 @@ def write_calibration(path: str | os.PathLike[str], calibration: Calibration) ->
     return path
 
 
-def read_calibration(path: str | os.PathLike[str]) -> Calibration:
+def read_calibration(
+    path: str | os.PathLike[str], roots: DataRoots | None = None, root: str | None = None
+) -> Calibration:
     """Read and check a calibration YAML file (see the module docstring).
 
-    Raises `CalibrationFileError` only: missing, not a regular file, larger than
-    MAX_FILE_BYTES, not UTF-8, not YAML, not a calibration or not physical.
+    roots: read `path` inside these data roots (relative: in `root`, default the
+    default root) through `DataRoots.read_text`, no link out of them followed; without
+    it `path` is a file the user named. Raises `CalibrationFileError` only: missing, not
+    a regular file, outside the roots, larger than MAX_FILE_BYTES, not UTF-8, not YAML
+    (duplicate keys and alias bombs included, `yaml_files`), not a calibration or not
+    physical.
     """
     where = bounded_path(path)
-    text = read_text_file(
-        path, max_bytes=MAX_FILE_BYTES, error=CalibrationFileError, what="calibration file"
-    )
+    if roots is None:
+        text = read_text_file(
+            path, max_bytes=MAX_FILE_BYTES, error=CalibrationFileError, what="calibration file"
+        )
+    else:
+        try:
+            text = roots.read_text(path, max_bytes=MAX_FILE_BYTES, root=root)
+        except DataPathError as exc:
+            raise CalibrationFileError(bounded(str(exc))) from None
     try:
-        doc = yaml.safe_load(text)
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark
-        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        raise CalibrationFileError(bounded(f"{where}: not valid YAML{at}")) from None
-    except Exception:  # noqa: BLE001 - the parser's own errors (yaml, values, recursion)
-        raise CalibrationFileError(bounded(f"{where}: not valid YAML")) from None
+        doc = load_yaml(text, where)
+    except YamlFileError as exc:
+        raise CalibrationFileError(bounded(str(exc))) from None
     try:
         return Calibration.from_dict(doc, where)
     except CalibrationFileError as exc:

@@ -22,6 +22,7 @@ __all__ = [
     "ANGLE_INTERVALS",
     "MAX_COUNT",
     "MAX_EXTRA_NODES",
+    "MAX_SECTION_NODES",
     "METHODS",
     "CalibrationError",
     "kind_of",
@@ -33,6 +34,8 @@ METHODS = ("none", "self", "classical")
 ANGLE_INTERVALS = {"tau": (0.0, 2.0 * math.pi), "zeta": (-math.pi, math.pi)}
 #: Largest number of values (mapping entries, list items, scalars) in ``extra``.
 MAX_EXTRA_NODES = 10_000
+#: Largest number of values in each optional section (``extended_model``, ``drift_model``).
+MAX_SECTION_NODES = 200_000
 MAX_COUNT = 2**32 - 1  # Calibration.msg measurement_count is uint32
 _REQUIRED = {
     "none": (),
@@ -135,11 +138,15 @@ def validate(cal: Any) -> ExtendedModel | None:
     if not isinstance(cal.extra, dict):
         raise CalibrationError(f"extra must be a mapping, got {kind_of(cal.extra)}")
     _check_extra(cal.extra)
-    return _check_sections(cal)
+    return _check_sections(cal, put)
 
 
-def _check_sections(cal: Any) -> ExtendedModel | None:
-    """The optional extended_model / drift_model sections parse (their own checks)."""
+def _check_sections(cal: Any, put: Any) -> ExtendedModel | None:
+    """The optional extended_model / drift_model sections parse (their own checks).
+
+    Each is bounded like ``extra`` and then kept as its model writes it: a key the
+    model does not know is dropped, never kept and written back.
+    """
     from xyt_core.identification.extended_basis import ExtendedModelError
     from xyt_core.identification.extended_model import ExtendedModel
     from xyt_core.protocol.drift import DriftError, DriftModel
@@ -148,15 +155,19 @@ def _check_sections(cal: Any) -> ExtendedModel | None:
     if cal.extended_model is not None:
         if cal.method != "classical":
             raise CalibrationError("extended_model needs a classical calibration (image terms)")
+        _check_extra(cal.extended_model, MAX_SECTION_NODES, "extended_model")
         try:
             extended = ExtendedModel.from_dict(cal.extended_model)
         except ExtendedModelError as exc:
             raise CalibrationError(bounded(f"extended_model: {exc}")) from None
+        put(cal, "extended_model", extended.to_dict())
     if cal.drift_model is not None:
+        _check_extra(cal.drift_model, MAX_SECTION_NODES, "drift_model")
         try:
-            DriftModel.from_dict(cal.drift_model)
+            drift = DriftModel.from_dict(cal.drift_model)
         except DriftError as exc:
             raise CalibrationError(bounded(f"drift_model: {exc}")) from None
+        put(cal, "drift_model", drift.to_dict())
     return extended
 
 
@@ -205,7 +216,7 @@ def _checked_covariance(
     return out
 
 
-def _check_extra(extra: dict, limit: int = MAX_EXTRA_NODES) -> None:
+def _check_extra(extra: Any, limit: int = MAX_EXTRA_NODES, name: str = "extra") -> None:
     """At most `limit` values in `extra` (aliases counted each time they appear)."""
     stack: list[Any] = [extra]
     count = 0
@@ -213,7 +224,8 @@ def _check_extra(extra: dict, limit: int = MAX_EXTRA_NODES) -> None:
         value = stack.pop()
         count += 1
         if count > limit:
-            raise CalibrationError(f"extra holds more than {limit} values (MAX_EXTRA_NODES)")
+            what = "MAX_EXTRA_NODES" if name == "extra" else "MAX_SECTION_NODES"
+            raise CalibrationError(f"{name} holds more than {limit} values ({what})")
         if isinstance(value, dict):
             stack.extend(value.keys())
             stack.extend(value.values())

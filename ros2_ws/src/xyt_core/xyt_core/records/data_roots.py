@@ -7,23 +7,22 @@ recording and replay) resolves every requested path with `DataRoots.resolve`:
   the caller names another); ``~`` is expanded, ``..`` and symbolic links are
   resolved, and the result must lie inside one of the configured roots (or the
   ones the caller allows), else `DataPathError`;
-- reads (`read_bytes`, `read_text`) open only regular files: the file is opened
-  with ``O_NONBLOCK | O_NOFOLLOW`` and checked with ``fstat`` before any byte is
-  read, so a FIFO, device or directory is refused at once and never blocks;
-  every read is bounded by a size limit the error names;
-- writes (`write_bytes`, `write_text`) are atomic (a temporary file in the
-  target's folder, flushed, then renamed over the target) with the permissions
-  a shared lab machine expects (files 0o644, folders 0o755); missing parent
-  folders are created only on request and only inside the root; a folder or
-  file without its owner's write bit is refused even when the process runs as
-  root (who could write it anyway);
+- every file is opened through `safe_files` (a descriptor walk from the root, each
+  folder and the file opened with ``O_NOFOLLOW``; hidden names alike), so a path
+  checked by `resolve` and then swapped for a symbolic link is refused, never
+  followed: there is no check-then-open by name;
+- reads (`read_bytes`, `read_text`) open only regular files: opened
+  ``O_NONBLOCK`` and checked with ``fstat`` before any byte is read, so a FIFO,
+  device or directory is refused at once and never blocks; every read is bounded
+  by a size limit the error names;
+- writes (`write_bytes`, `write_text`, `write_many`) are all or nothing
+  (`safe_files.write_files`: temporary files in the targets' folders, fsync, then
+  renamed) with the permissions a shared lab machine expects (files 0o644, folders
+  0o755); missing parent folders are created only on request and only inside the
+  root; a folder or file without its owner's write bit is refused even when the
+  process runs as root (who could write it anyway);
 - error messages name what was wrong and the requested path (cut to a bounded
   length), never the content of a file.
-
-Remaining race: a folder *between* the root and the file swapped for a
-symbolic link after `resolve` and before `open` is caught after the open by
-checking the opened descriptor's real path (``/proc/self/fd``, Linux), and the
-file is then refused; on systems without ``/proc`` that check is skipped.
 """
 
 from __future__ import annotations
@@ -35,6 +34,7 @@ import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
+from xyt_core.records.safe_files import FileWrite, WriteRefused, open_beneath, open_dir_beneath, write_files
 from xyt_core.records.text import bounded
 
 __all__ = [
@@ -211,19 +211,10 @@ class DataRoots:
             "outside",
         )
 
-    def _check_fd_inside(self, fd: int, real: Path, shown: str) -> None:
-        """The opened descriptor's real path must still be inside a root (race check)."""
-        link = f"/proc/self/fd/{fd}"
-        try:
-            opened = Path(os.readlink(link))
-        except OSError:
-            return  # no /proc: the check before the open is all there is
-        if opened != real and self.root_of(opened) is None:
-            raise DataPathError(
-                f"path {shown} changed while being opened and now leads outside the data "
-                f"roots: refused",
-                "outside",
-            )
+    def _top_of(self, real: Path) -> Path:
+        """The innermost root holding the resolved path `real` (lexically: no link followed)."""
+        inside = [r for r in self.roots.values() if real.is_relative_to(r)]
+        return max(inside, key=lambda r: len(r.parts))
 
     # -- reading -----------------------------------------------------------------------
 
@@ -245,13 +236,11 @@ class DataRoots:
             raise DataPathError(f"max_bytes must be an integer >= 0, got {max_bytes!r}")
         real = self.resolve(requested, root=root, within=within)
         shown = _show(requested)
-        flags = os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NOCTTY
         try:
-            fd = os.open(real, flags)
+            fd = open_beneath(self._top_of(real), real, os.O_RDONLY)
         except OSError as exc:
             raise _os_error("file", shown, exc) from None
         try:
-            self._check_fd_inside(fd, real, shown)
             return read_regular_fd(fd, max_bytes)
         except FileRefused as exc:
             if exc.mode is not None:
@@ -300,27 +289,15 @@ class DataRoots:
     ) -> Path:
         """Create a folder (and its missing parents) inside a root, each mode 0o755."""
         real = self.resolve(requested, root=root, within=within)
-        self._make_parents(real, _show(requested), include_self=True)
+        try:
+            os.close(open_dir_beneath(self._top_of(real), real, create=True))
+        except NotADirectoryError:
+            raise DataPathError(
+                f"path {_show(requested)} exists and is not a folder", "not_regular"
+            ) from None
+        except OSError as exc:
+            raise _os_error("folder", _show(requested), exc) from None
         return real
-
-    def _make_parents(self, real: Path, shown: str, *, include_self: bool = False) -> None:
-        top = self.roots[self.root_of(real) or self.default]
-        target = real if include_self else real.parent
-        missing: list[Path] = []
-        for folder in [target, *target.parents]:
-            if folder == top or folder.exists():
-                break
-            missing.append(folder)
-        for folder in reversed(missing):
-            try:
-                folder.mkdir(mode=DIR_MODE)
-                os.chmod(folder, DIR_MODE)  # the umask must not narrow it
-            except FileExistsError:
-                pass
-            except OSError as exc:
-                raise _os_error("folder", shown, exc) from None
-        if include_self and not real.is_dir():
-            raise DataPathError(f"path {shown} exists and is not a folder", "not_regular")
 
     def write_bytes(
         self,
@@ -343,59 +320,72 @@ class DataRoots:
         also for root. max_bytes: refuse larger data before touching the disk.
         Returns the real path written. A failure leaves no partial file.
         """
-        if not isinstance(data, bytes | bytearray | memoryview):
-            raise DataPathError(f"data must be bytes, got {type(data).__name__}")
-        if max_bytes is not None and len(data) > max_bytes:
-            raise DataPathError(
-                f"{len(data)} bytes to write, more than the limit of {max_bytes} bytes",
-                "too_large",
-            )
-        real = self.resolve(requested, root=root, within=within)
-        shown = _show(requested)
-        folder = real.parent
-        if not folder.exists():
-            if not parents:
+        return self.write_many(
+            [(requested, data)],
+            root=root,
+            within=within,
+            parents=parents,
+            overwrite=overwrite,
+            max_bytes=max_bytes,
+        )[0]
+
+    def write_many(
+        self,
+        files: Iterable[tuple[Path | str, bytes]],
+        *,
+        root: str | None = None,
+        within: Iterable[str] | None = None,
+        parents: bool = False,
+        overwrite: bool | Iterable[bool] = True,
+        max_bytes: int | None = None,
+    ) -> list[Path]:
+        """`write_bytes` of several files, all or none (`safe_files.write_files`).
+
+        overwrite: one flag for all, or one per file. Returns the real paths written.
+        """
+        files = list(files)
+        flags = [overwrite] * len(files) if isinstance(overwrite, bool) else list(overwrite)
+        if len(flags) != len(files):
+            raise DataPathError(f"{len(flags)} overwrite flags for {len(files)} files")
+        items: list[FileWrite] = []
+        reals: list[Path] = []
+        tops = set()
+        for (requested, data), again in zip(files, flags, strict=True):
+            if not isinstance(data, bytes | bytearray | memoryview):
+                raise DataPathError(f"data must be bytes, got {type(data).__name__}")
+            if max_bytes is not None and len(data) > max_bytes:
                 raise DataPathError(
-                    f"folder of {shown} does not exist (not created without parents=True)",
-                    "missing",
+                    f"{len(data)} bytes to write, more than the limit of {max_bytes} bytes",
+                    "too_large",
                 )
-            self._make_parents(real, shown)
+            real = self.resolve(requested, root=root, within=within)
+            reals.append(real)
+            tops.add(self._top_of(real))
+            items.append(FileWrite(real.parent, real.name, bytes(data), again))
+        if len(tops) != 1:
+            raise DataPathError("the files of one write must lie in one data root")
+        shown = ", ".join(_show(r) for r, _ in files)
         try:
-            fst = os.stat(folder)
-        except OSError as exc:
-            raise _os_error("folder of", shown, exc) from None
-        if not stat.S_ISDIR(fst.st_mode):
-            raise DataPathError(f"the parent of {shown} is not a folder", "not_regular")
-        if not fst.st_mode & stat.S_IWUSR:
-            raise DataPathError(
-                f"folder of {shown} is read-only (mode {stat.S_IMODE(fst.st_mode):o}): refused",
-                "read_only",
-            )
-        try:
-            tst = os.lstat(real)
+            write_files(tops.pop(), items, create=parents)
+        except WriteRefused as exc:
+            which = _show(exc.filename)
+            kind = {errno.EROFS: "read_only", errno.EEXIST: "exists"}.get(exc.errno, "os")
+            if "not a regular file" in (exc.strerror or ""):
+                kind = "not_regular"
+            raise DataPathError(f"{which}: {exc.strerror}: refused", kind) from None
         except FileNotFoundError:
-            tst = None
+            raise DataPathError(
+                f"folder of {shown} does not exist (not created without parents=True)",
+                "missing",
+            ) from None
+        except NotADirectoryError:
+            raise DataPathError(
+                f"the parent of {shown} is not a folder or is a symbolic link: refused",
+                "not_regular",
+            ) from None
         except OSError as exc:
             raise _os_error("file", shown, exc) from None
-        if tst is not None:
-            if not stat.S_ISREG(tst.st_mode):
-                raise DataPathError(
-                    f"{shown} exists and is {_kind_of(tst.st_mode)}: not replaced", "not_regular"
-                )
-            if not overwrite:
-                raise DataPathError(f"{shown} exists already: not overwritten", "exists")
-            if not tst.st_mode & stat.S_IWUSR:
-                raise DataPathError(
-                    f"file {shown} is read-only (mode {stat.S_IMODE(tst.st_mode):o}): refused",
-                    "read_only",
-                )
-        try:
-            atomic_write(real, data, overwrite=overwrite)
-        except FileExistsError:
-            raise DataPathError(f"{shown} exists already: not overwritten", "exists") from None
-        except OSError as exc:
-            raise _os_error("file", shown, exc) from None
-        return real
+        return reals
 
     def write_text(
         self,
