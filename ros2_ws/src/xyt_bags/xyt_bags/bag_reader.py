@@ -13,19 +13,23 @@ from __future__ import annotations
 import functools
 import heapq
 import math
+import os
+import stat
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from types import TracebackType
 from typing import Any, NamedTuple
 
-import yaml
 from rosbags.interfaces import Qos, QosDurability
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 from rosbags.typesys.store import Typestore
+from xyt_core.records.data_roots import FileRefused, read_regular_fd
+from xyt_core.records.safe_files import open_beneath
 from xyt_core.records.text import bounded
+from xyt_core.records.yaml_files import YamlFileError, load_yaml
 
 from .bag_format import (
     METADATA_VERSION,
@@ -104,6 +108,39 @@ def _storage_error(files: Sequence[Path], exc: BaseException, storage: str = "")
     )
 
 
+def _open_in_bag(folder: Path, name: str) -> int:
+    """A descriptor of the file `name` directly in the bag folder, never through a link.
+
+    Hidden names alike (`.x.mcap`). Raises BagStorageError for a link, a folder or any
+    other non-regular entry, and FileNotFoundError when there is none.
+    """
+    top = Path(os.path.realpath(folder))
+    where = bounded(str(folder / name), BAG_TEXT_LIMIT)
+    try:
+        fd = open_beneath(top, top / name, os.O_RDONLY)
+    except FileNotFoundError:
+        raise
+    except OSError as exc:
+        raise BagStorageError(
+            f"{where}: cannot be opened in the bag folder ({exc.strerror}; a bag's files are "
+            f"regular files, never symbolic links): refused"
+        ) from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        raise BagStorageError(f"{where}: not a regular file: refused")
+    return fd
+
+
+def _bag_file(folder: Path, name: str) -> Path | None:
+    """folder/name if it is a regular file there (not a link: BagStorageError), else None."""
+    try:
+        os.close(_open_in_bag(folder, name))
+    except FileNotFoundError:
+        return None
+    return folder / name
+
+
 class BagReader:
     """Reads a rosbag2 bag: a folder with metadata.yaml, or one ``.mcap`` / ``.db3`` file.
 
@@ -156,6 +193,8 @@ class BagReader:
             self.storage_files = [path]
             return storage
         meta_path = path / "metadata.yaml"
+        if os.path.lexists(meta_path):
+            _bag_file(path, meta_path.name)  # a link or a folder is refused
         if not meta_path.is_file():
             found = sorted(p.name for p in path.iterdir() if p.suffix in STORAGE_SUFFIX)
             if self.recover and self._scan_folder():
@@ -169,19 +208,30 @@ class BagReader:
             )
             raise BagMetadataError(f"{path}: metadata.yaml is missing, not a rosbag2 bag{hint}")
         try:
-            if meta_path.stat().st_size > _MAX_METADATA_BYTES:
+            fd = _open_in_bag(path, meta_path.name)
+            try:
+                text = read_regular_fd(fd, _MAX_METADATA_BYTES).decode("utf-8")
+            except FileRefused:
                 raise BagMetadataError(
                     f"{meta_path}: larger than {_MAX_METADATA_BYTES} bytes, not a metadata.yaml"
-                )
-            doc = yaml.safe_load(meta_path.read_text())
-        except (OSError, UnicodeDecodeError, yaml.YAMLError, ValueError) as exc:
+                ) from None
+            finally:
+                os.close(fd)
+            doc = load_yaml(text, meta_path)
+        except (OSError, UnicodeDecodeError, YamlFileError, ValueError) as exc:
             if self.recover and self._scan_folder():
                 return "mcap"
             if isinstance(exc, BagMetadataError):
                 raise
-            raise BagMetadataError(
-                f"{meta_path}: cannot be read as YAML ({str(exc)[:200]})"
-            ) from None
+            # the file and the problem, never the file's text (it may be any file)
+            why = (
+                str(exc)
+                if isinstance(exc, YamlFileError)
+                else f"{meta_path}: not UTF-8 text"
+                if isinstance(exc, UnicodeDecodeError)
+                else f"{meta_path}: {getattr(exc, 'strerror', None) or type(exc).__name__}"
+            )
+            raise BagMetadataError(bounded(f"cannot be read as YAML: {why}", 300)) from None
         if not isinstance(doc, dict) or not isinstance(
             doc.get("rosbag2_bagfile_information"), dict
         ):
@@ -201,7 +251,7 @@ class BagReader:
             storage == "mcap"
             and self.recover
             and not all(
-                (path / PurePosixPath(str(rel)).name).is_file()
+                _bag_file(path, PurePosixPath(str(rel)).name) is not None
                 for rel in info["relative_file_paths"]
                 if isinstance(info["relative_file_paths"], list)
             )
@@ -218,7 +268,7 @@ class BagReader:
             raise BagMetadataError(f"{meta_path}: relative_file_paths lists no storage file")
         for rel in files:
             fpath = path / PurePosixPath(str(rel)).name
-            if not fpath.is_file():
+            if _bag_file(path, fpath.name) is None:
                 raise BagStorageError(
                     f"{path}: storage file {fpath.name} listed in metadata.yaml is missing"
                 )
@@ -230,7 +280,11 @@ class BagReader:
     def _scan_folder(self) -> bool:
         """Recover mode, folder without usable metadata.yaml: scan its .mcap files."""
         files = sorted(
-            (p for p in self.path.iterdir() if p.suffix == ".mcap" and p.is_file()),
+            (
+                p
+                for p in self.path.iterdir()  # hidden names too; a link is refused
+                if p.suffix == ".mcap" and _bag_file(self.path, p.name) is not None
+            ),
             key=_split_index,
         )
         if not files:
@@ -370,10 +424,10 @@ class BagReader:
         serialized = scan.metadata.get("rosbag2", {}).get("serialized_metadata")
         if serialized:
             try:
-                doc = yaml.safe_load(serialized)
+                doc = load_yaml(serialized, f"{self.path} (serialized metadata)")
                 info = doc.get("rosbag2_bagfile_information", doc) if isinstance(doc, dict) else {}
                 custom.update({str(k): str(v) for k, v in (info.get("custom_data") or {}).items()})
-            except (yaml.YAMLError, AttributeError, ValueError):
+            except (YamlFileError, AttributeError, ValueError):
                 pass
         custom.update(scan.metadata.get(XYT_CUSTOM_DATA_RECORD, {}))
         if custom:

@@ -135,9 +135,15 @@ class CalibrationServices:
         response.calibration = self.ctx.outputs.calibration_msg(None)
         store = self.ctx.state.store
         try:
-            path = self.ctx.roots.resolve(request.path) if request.path else store.active_path
-            # bounded, regular files only, UTF-8, every value checked (field named)
-            cal = read_calibration(path)
+            # inside the roots, no link followed, bounded, regular files only, UTF-8, every
+            # value checked (field named)
+            if request.path:
+                cal = read_calibration(request.path, self.ctx.roots)
+                path = self.ctx.roots.resolve(request.path)
+            else:
+                cal, path = store.load(), store.active_path
+                if cal is None:
+                    raise DataPathError(f"no stored calibration in {bounded_path(store.directory)}")
         except (CalibrationError, DataPathError) as exc:
             response.success = False
             response.message = bounded(f"refused: {exc}")

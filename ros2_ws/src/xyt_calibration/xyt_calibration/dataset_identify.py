@@ -60,7 +60,7 @@ class IdentifyOutcome:
 def bag_path(path: Path) -> Path:
     """A session bag inside the roots: a folder of regular files or one file, bounded."""
     shown = bounded_path(path)
-    files = [f for f in path.iterdir() if not f.name.startswith(".")] if path.is_dir() else [path]
+    files = list(path.iterdir()) if path.is_dir() else [path]  # hidden files too
     total = 0
     for f in files:
         info = f.lstat()
@@ -102,6 +102,7 @@ def _too_many(rows: int, max_rows: int | None) -> None:
 
 def _identify(
     req: IdentifyRequest,
+    roots: DataRoots,
     path: Path,
     state: CalibrationState,
     run: Callable[..., Any],
@@ -126,7 +127,7 @@ def _identify(
         scale = req.scale or session.dataset.scale_m_per_px or 0.0
         used = _identified(session.dataset, req.method)  # reidentify_from_bag's rows
         return ident, scale, notes, used, dict(session.dataset.metadata)
-    data, notes = rows_for_method(read_dataset(path), req.method)
+    data, notes = rows_for_method(read_dataset(path, roots, "sessions"), req.method)
     _too_many(len(data.x), max_rows)
     scale = req.scale or data.scale_m_per_px or state.scale()
     if req.method == "self":
@@ -199,7 +200,7 @@ def _identify_checked(
     repeatability: Repeatability | None,
 ) -> IdentifyOutcome:
     path = _check(req, roots)
-    ident, scale, notes, arrays, metadata = _identify(req, path, state, run, max_rows)
+    ident, scale, notes, arrays, metadata = _identify(req, roots, path, state, run, max_rows)
     cal = Calibration.from_identification(ident, scale=scale or math.nan, dataset_path=str(path))
     if req.method == "classical":
         # the model error from the centroid σ the live run measured (none: an older dataset)

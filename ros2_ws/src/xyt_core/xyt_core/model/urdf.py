@@ -426,13 +426,16 @@ def limits_from_driver_config(
     path: str | os.PathLike[str], node: str = "driver_node"
 ) -> JointLimits:
     """The soft limits x_min..theta_max of a driver parameter file (ROS params YAML)."""
-    import yaml
+    from xyt_core.records.yaml_files import YamlFileError, load_yaml
 
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f"{path}: cannot read the driver parameters: {exc}") from exc
+        doc = load_yaml(path.read_text(encoding="utf-8"), path)
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the driver parameters: {exc.strerror}") from None
+    except (UnicodeDecodeError, YamlFileError) as exc:
+        why = "not UTF-8" if isinstance(exc, UnicodeDecodeError) else exc
+        raise ValueError(f"cannot read the driver parameters: {why}") from None
     try:
         params = doc[node]["ros__parameters"]
     except (KeyError, TypeError) as exc:

@@ -115,7 +115,7 @@ def read_resume_dataset(roots: DataRoots, requested: str) -> Dataset:
     """
     try:
         path = roots.resolve(requested, root="sessions" if "sessions" in roots.roots else None)
-        return read_dataset(path)
+        return read_dataset(path, roots)
     except (DataPathError, DatasetError) as exc:
         raise ResumeError(bounded(f"resume dataset: {exc}")) from exc
 

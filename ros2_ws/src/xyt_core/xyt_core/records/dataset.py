@@ -58,6 +58,7 @@ from typing import Any
 
 import numpy as np
 
+from xyt_core.records.data_roots import DataPathError, DataRoots
 from xyt_core.records.errors import read_text_file
 from xyt_core.records.text import bounded, bounded_path
 
@@ -371,14 +372,28 @@ def _header_columns(line: str) -> tuple[str, ...]:
     return names
 
 
-def read_dataset(path: str | Path) -> Dataset:
+def read_dataset(
+    path: str | Path, roots: DataRoots | None = None, root: str | None = None
+) -> Dataset:
     """Read a dataset CSV: the format DatasetWriter writes, or the import format.
 
-    Raises DatasetFormatError (see the module docstring for the formats and limits).
+    roots: read `path` inside these data roots (relative: in `root`) through
+    `DataRoots.read_text`, no link out of them followed. Raises DatasetFormatError (see
+    the module docstring for the formats and limits).
     """
     path = Path(path)
     where = bounded_path(path)
-    text = read_text_file(path, max_bytes=MAX_FILE_BYTES, error=DatasetFormatError, what="file")
+    if roots is None:
+        text = read_text_file(
+            path, max_bytes=MAX_FILE_BYTES, error=DatasetFormatError, what="file"
+        )
+    else:
+        try:
+            text = roots.read_text(path, max_bytes=MAX_FILE_BYTES, root=root)
+        except DataPathError as exc:
+            raise DatasetFormatError(bounded(str(exc))) from None
+        if text.startswith("\ufeff"):
+            text = text[1:]  # a UTF-8 BOM, as read_text_file drops it
     count = text.count("\n")
     if count > MAX_ROWS:
         raise DatasetFormatError(
