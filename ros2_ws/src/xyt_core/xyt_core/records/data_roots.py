@@ -121,6 +121,13 @@ class DataRoots:
                 raise DataPathError(f"data root name {name!r} must be a non-empty string")
             path = Path(os.path.expanduser(os.fspath(folder)))
             if create and not path.exists():
+                existing = next(p for p in path.parents if p.exists())
+                if not os.stat(existing).st_mode & stat.S_IWUSR:  # also for root
+                    raise DataPathError(
+                        f"data root {name!r} = {_show(folder)} cannot be made: "
+                        f"{_show(existing)} is read-only",
+                        "read_only",
+                    )
                 try:
                     path.mkdir(mode=DIR_MODE, parents=True)
                 except OSError as exc:

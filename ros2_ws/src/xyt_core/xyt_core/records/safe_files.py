@@ -61,6 +61,8 @@ def open_dir_beneath(top: Path, folder: Path, *, create: bool = False) -> int:
             except FileNotFoundError:
                 if not create:
                     raise
+                if not os.fstat(fd).st_mode & stat.S_IWUSR:  # checked also for root
+                    raise WriteRefused(errno.EROFS, "folder is read-only", part) from None
                 try:
                     os.mkdir(part, _DIR_MODE, dir_fd=fd)
                 except FileExistsError:

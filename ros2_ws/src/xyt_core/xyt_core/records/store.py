@@ -83,7 +83,7 @@ class CalibrationStore:
             return None
         except OSError as exc:
             raise CalibrationFileError(f"{self.active_path}: {exc.strerror}") from None
-        return read_calibration(self.ACTIVE, roots)
+        return read_calibration(self.active_path, roots)
 
     def save(self, calibration: Calibration, limits: JointLimits | None = None) -> Path:
         """Make `calibration` active; the version is also kept in history. Returns the path.
