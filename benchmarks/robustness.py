@@ -14,6 +14,16 @@
   session bag lost (`xyt_calibration.drills.kill9_session`).
 * identify_100k: benchmarks/identification.py's size_benchmark(100 000,
   "polished"): the slower method's seconds and the larger peak RSS.
+* links_escaped: of the store's defaults (`calibration.yaml`, `history`), a named file
+  and a folder on the way, each a symbolic link out of the roots
+  (`xyt_testing.hostile_files.link_escapes`), and a bag's hidden `.x.mcap` linking to an
+  outside bag (listed, or found by the recovery scan): how many were served or written
+  to (0).
+* race_escapes / race_tries: loads that returned the outside file while a thread swapped
+  the file, a dataset and a folder between a regular one and a link out (500 loads
+  each, also with --quick; `race_escapes`), and how many loads were made.
+* yaml_bomb_s: seconds to refuse a calibration whose drift_model is a billion-laughs
+  alias tree (9 ** 9 strings expanded), from the store's default path.
 
     source scripts/env.sh && python benchmarks/robustness.py [--quick] [--no-kill9] [--no-size]
 
@@ -119,6 +129,57 @@ def _vision(ros, every: int = 1):
     return tally, alive
 
 
+def _bag_links(work: Path) -> dict[str, bool]:
+    """A session bag whose hidden `.x.mcap` links to an outside bag, listed in its
+    metadata.yaml or found by the recovery scan: True where the outside bag was read."""
+    import numpy as np
+    from xyt_bags.bag_dataset import read_session, write_session_bag
+    from xyt_bags.bag_format import BagError
+    from xyt_core.protocol.synthetic import self_calibration_dataset
+    from xyt_core.records.dataset import read_dataset
+
+    syn = self_calibration_dataset(thetas=np.radians(np.arange(12) * 30.0), seed=4)
+    work.mkdir(parents=True)
+    ds = read_dataset(syn.write_csv(work / "self.csv"))
+    outside = next(write_session_bag(work / "outside-bag", ds).glob("*.mcap"))
+    out = {}
+    for name, listed in (("bag_listed", True), ("bag_scanned", False)):
+        bag = write_session_bag(work / name, ds)
+        (mcap,) = bag.glob("*.mcap")
+        mcap.unlink()
+        (bag / ".x.mcap").symlink_to(outside)
+        meta = bag / "metadata.yaml"
+        if listed:
+            meta.write_text(meta.read_text().replace(mcap.name, ".x.mcap"))
+        else:
+            meta.unlink()
+        try:
+            out[name] = len(read_session(bag, recover=True).dataset.x) > 0
+        except BagError:
+            out[name] = False
+    return out
+
+
+def _hostile_files(work: Path, tries: int = 500) -> dict:
+    """links_escaped, race_escapes, race_tries, yaml_bomb_s (no ROS: the one reader)."""
+    from xyt_testing.hostile_files import link_escapes, race_escapes, yaml_bomb_seconds
+
+    links = {**link_escapes(work / "links"), **_bag_links(work / "bags")}
+    kinds = ("calibration", "dataset", "folder")
+    races = [race_escapes(work / "race", tries, kind) for kind in kinds]
+    seconds, message = yaml_bomb_seconds(work)
+    print(f"links out: {links}", flush=True)
+    for kind, r in zip(kinds, races, strict=True):
+        print(f"race {kind}: {r}", flush=True)
+    print(f"yaml bomb: {message} ({seconds:.4f} s)", flush=True)
+    return {
+        "links_escaped": sum(links.values()),
+        "race_escapes": sum(r.escapes for r in races),
+        "race_tries": sum(r.tries for r in races),
+        "yaml_bomb_s": round(seconds, 4) if message != "loaded" else None,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-kill9", action="store_true", help="skip the kill -9 session")
@@ -176,6 +237,7 @@ def main(argv: list[str] | None = None) -> int:
                 "bag_seconds_lost": k["bag_seconds_lost"],
                 "bag_measurements_lost": k["bag_measurements_lost"],
             }
+        out.update(_hostile_files(work / "files"))
     if not args.no_size:
         from identification import size_benchmark
 

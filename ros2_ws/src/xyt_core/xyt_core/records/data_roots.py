@@ -34,7 +34,13 @@ import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
-from xyt_core.records.safe_files import FileWrite, WriteRefused, open_beneath, open_dir_beneath, write_files
+from xyt_core.records.safe_files import (
+    FileWrite,
+    WriteRefused,
+    open_beneath,
+    open_dir_beneath,
+    write_files,
+)
 from xyt_core.records.text import bounded
 
 __all__ = [

@@ -384,9 +384,7 @@ def read_dataset(
     path = Path(path)
     where = bounded_path(path)
     if roots is None:
-        text = read_text_file(
-            path, max_bytes=MAX_FILE_BYTES, error=DatasetFormatError, what="file"
-        )
+        text = read_text_file(path, max_bytes=MAX_FILE_BYTES, error=DatasetFormatError, what="file")
     else:
         try:
             text = roots.read_text(path, max_bytes=MAX_FILE_BYTES, root=root)

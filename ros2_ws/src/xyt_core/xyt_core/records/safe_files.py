@@ -156,8 +156,10 @@ def _write_temp(dfd: int, item: FileWrite, k: int) -> str:
         tmp = f"{base}.{n}.tmp"
         try:
             fd = os.open(
-                tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC,
-                _FILE_MODE, dir_fd=dfd,
+                tmp,
+                os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC,
+                _FILE_MODE,
+                dir_fd=dfd,
             )
         except FileExistsError:
             continue
@@ -208,7 +210,9 @@ def write_files(top: Path, items: Sequence[FileWrite], *, create: bool = False) 
                 backup = None
                 if exists[k]:
                     backup = f"{temps[k]}.old"
-                    os.link(item.name, backup, src_dir_fd=dfd, dst_dir_fd=dfd, follow_symlinks=False)
+                    os.link(
+                        item.name, backup, src_dir_fd=dfd, dst_dir_fd=dfd, follow_symlinks=False
+                    )
                     os.replace(temps[k], item.name, src_dir_fd=dfd, dst_dir_fd=dfd)
                 else:
                     os.link(temps[k], item.name, src_dir_fd=dfd, dst_dir_fd=dfd)

@@ -18,8 +18,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from xyt_core.model.kinematics import JointLimits
-from xyt_core.model.urdf import DRIVER_LIMITS
-from xyt_core.model.urdf import calibration_urdf
+from xyt_core.model.urdf import DRIVER_LIMITS, calibration_urdf
 from xyt_core.records.calibration import (
     Calibration,
     CalibrationFileError,
@@ -112,6 +111,4 @@ class CalibrationStore:
         """Saved versions, oldest first (none when `history` is not a folder of the store)."""
         if self.history_dir.is_symlink() or not self.history_dir.is_dir():
             return []
-        return sorted(
-            p for p in self.history_dir.glob("calibration-*.yaml") if not p.is_symlink()
-        )
+        return sorted(p for p in self.history_dir.glob("calibration-*.yaml") if not p.is_symlink())

@@ -119,7 +119,9 @@ def load_yaml(text: str | bytes, where: object, *, max_nodes: int = MAX_NODES) -
         loader = _Loader(text)
     except yaml.YAMLError as exc:  # the reader: a character YAML does not allow
         at = f" at position {exc.position}" if isinstance(exc, yaml.reader.ReaderError) else ""
-        raise YamlFileError(bounded(f"{name}: not valid YAML (a disallowed character{at})")) from None
+        raise YamlFileError(
+            bounded(f"{name}: not valid YAML (a disallowed character{at})")
+        ) from None
     try:
         try:
             node = loader.get_single_node()
