@@ -14,7 +14,7 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
+  <test_depend>python3-yaml</test_depend>
 
   <test_depend>xyt_testing</test_depend>
   <test_depend>diagnostic_msgs</test_depend>

@@ -290,8 +290,8 @@ class DataRoots:
             return data.decode(encoding)
         except UnicodeDecodeError as exc:
             raise DataPathError(
-                f"file {_show(requested)} is not {encoding} text (undecodable byte at offset "
-                f"{exc.start})",
+                f"file {_show(requested)} is not {encoding.upper()} text (undecodable byte at "
+                f"offset {exc.start})",
                 "encoding",
             ) from None
 
