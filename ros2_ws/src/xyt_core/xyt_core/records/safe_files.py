@@ -179,6 +179,22 @@ def _write_temp(dfd: int, item: FileWrite, k: int) -> str:
     raise FileExistsError(errno.EEXIST, "no free temporary name", item.name)
 
 
+#: errors of a filesystem without hard links (some network and FAT filesystems)
+_NO_LINKS = {errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EMLINK}
+
+
+def _link(dfd: int, src: str, dst: str) -> str | None:
+    """Hard-link src to dst in one folder (a link itself is never followed): dst, or None
+    where the filesystem has no hard links (the write goes on without that backup)."""
+    try:
+        os.link(src, dst, src_dir_fd=dfd, dst_dir_fd=dfd, follow_symlinks=False)
+    except OSError as exc:
+        if exc.errno in _NO_LINKS:
+            return None
+        raise
+    return dst
+
+
 def _unlink(dfd: int, name: str) -> None:
     try:
         os.unlink(name, dir_fd=dfd)
@@ -201,7 +217,7 @@ def write_files(top: Path, items: Sequence[FileWrite], *, create: bool = False) 
             except WriteRefused as exc:
                 raise WriteRefused(exc.errno, exc.strerror, item.name) from None
         temps: list[str] = []
-        done: list[tuple[FileWrite, str | None]] = []  # renamed: (item, backup name)
+        done: list[tuple[FileWrite, bool, str | None]] = []  # renamed: (item, existed, backup)
         try:
             for k, item in enumerate(items):
                 temps.append(_write_temp(fds[item.folder], item, k))
@@ -209,21 +225,19 @@ def write_files(top: Path, items: Sequence[FileWrite], *, create: bool = False) 
                 dfd = fds[item.folder]
                 backup = None
                 if exists[k]:
-                    backup = f"{temps[k]}.old"
-                    os.link(
-                        item.name, backup, src_dir_fd=dfd, dst_dir_fd=dfd, follow_symlinks=False
-                    )
+                    backup = _link(dfd, item.name, f"{temps[k]}.old")
                     os.replace(temps[k], item.name, src_dir_fd=dfd, dst_dir_fd=dfd)
-                else:
-                    os.link(temps[k], item.name, src_dir_fd=dfd, dst_dir_fd=dfd)
+                elif _link(dfd, temps[k], item.name) is not None:
                     os.unlink(temps[k], dir_fd=dfd)
-                done.append((item, backup))
+                else:  # no hard links on this filesystem: the name was checked new above
+                    os.rename(temps[k], item.name, src_dir_fd=dfd, dst_dir_fd=dfd)
+                done.append((item, exists[k], backup))
         except BaseException:
-            for item, backup in reversed(done):
+            for item, existed, backup in reversed(done):
                 dfd = fds[item.folder]
-                if backup is None:
+                if not existed:
                     _unlink(dfd, item.name)
-                else:
+                elif backup is not None:
                     try:
                         os.replace(backup, item.name, src_dir_fd=dfd, dst_dir_fd=dfd)
                     except OSError:
@@ -232,7 +246,7 @@ def write_files(top: Path, items: Sequence[FileWrite], *, create: bool = False) 
                 _unlink(fds[item.folder], tmp)
                 _unlink(fds[item.folder], f"{tmp}.old")
             raise
-        for item, backup in done:
+        for item, _existed, backup in done:
             if backup is not None:
                 _unlink(fds[item.folder], backup)
         for fd in fds.values():
