@@ -7,6 +7,8 @@ Each rule is its own test, so that a failure names the rule it breaks:
   level and inside functions alike: a lazy import hides a circle, it does not break it);
 - benchmarks import installed packages: no ``sys.path`` edit;
 - no benchmark and no package imports a module of a test folder;
+- YAML is parsed by ``xyt_core.records.yaml_files.load_yaml`` only (xyt_sim's budgets
+  aside: layer 0 imports nothing above it);
 - ``Repeatability`` is built in its home only (``xyt_core.model.uncertainty``: the class
   and ``Repeatability.from_settings``), so every run and node reads the stage's
   repeatability from the settings the same way;
@@ -229,6 +231,25 @@ def test_repeatability_is_built_in_its_home_only() -> None:
     assert not bad, (
         "build Repeatability with Repeatability.from_settings (xyt_core.model.uncertainty), "
         f"not by hand: {bad}"
+    )
+
+
+#: the one YAML loader, and xyt_sim's budgets (layer 0 imports nothing above it)
+YAML_HOMES = (CORE / "records" / "yaml_files.py", SRC / "xyt_sim" / "xyt_sim" / "budget.py")
+
+
+def test_yaml_files_are_parsed_by_the_one_loader_only() -> None:
+    parse = re.compile(r"\byaml\.(safe_load|load|full_load|unsafe_load)(_all)?\(")
+    bad = []
+    for path in _tracked():
+        if path.suffix != ".py" or path in YAML_HOMES or _in_test_dir(path):
+            continue
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            if parse.search(line):
+                bad.append(f"{path.relative_to(ROOT)}:{n}")
+    assert not bad, (
+        "parse YAML with xyt_core.records.yaml_files.load_yaml (duplicate keys refused, "
+        f"aliases bounded, no file text in errors), not PyYAML directly: {bad}"
     )
 
 
