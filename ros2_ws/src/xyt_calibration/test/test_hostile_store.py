@@ -3,7 +3,9 @@
 The store's `calibration.yaml` a link to an outside calibration (never served, at start
 or by Load("")), its `history` a link to an outside folder (Save("") writes nothing
 there), a session bag whose hidden `.x.mcap` links to an outside bag (Identify refuses
-it), a calibration with a duplicate `parameters:` block (refused, the key named).
+it), a calibration with a duplicate `parameters:` block (refused, the key named), and
+`race.yaml` swapped by this process between a regular file and a link out while the
+node loads it (never served).
 """
 
 from __future__ import annotations
@@ -26,12 +28,19 @@ from xyt_interfaces.srv import (  # noqa: E402
     LoadCalibration,
     SaveCalibration,
 )
-from xyt_testing.hostile_files import OUTSIDE_LENGTH, calibration_text  # noqa: E402
+from xyt_testing.hostile_files import (  # noqa: E402
+    OUTSIDE_LENGTH,
+    calibration_text,
+    swapping,
+)
 from xyt_testing.ros import RosHarness, wait_for  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
 NS = "/xyt_calibration"
+#: Loads of the swapped file over DDS (~0.2 s each on a loaded 2-core machine); the 500
+#: of the path check itself run without ROS (xyt_testing/test/test_hostile_files.py)
+LOADS = 100
 
 
 class Files:
@@ -51,6 +60,7 @@ class Files:
         (self.outside / "secret.yaml").write_text(calibration_text(OUTSIDE_LENGTH))
         (self.store / "calibration.yaml").symlink_to(self.outside / "secret.yaml")
         (self.store / "valid.yaml").write_text(calibration_text())
+        (self.store / ".race.master").write_text(calibration_text())
         (self.store / "dup.yaml").write_text(calibration_text() + "parameters:\n  length: 0.5\n")
         syn = self_calibration_dataset(thetas=np.radians(np.arange(12) * 30.0), seed=4)
         ds = read_dataset(syn.write_csv(work / "self.csv"))
@@ -130,3 +140,25 @@ def test_identify_refuses_a_bag_whose_hidden_file_links_out(node, bag):
         Identify, f"{NS}/identify", Identify.Request(method="self", dataset_path=bag, seed=2)
     )
     assert not r.success and "x.mcap" in r.message and "not a regular file" in r.message, r.message
+
+
+def test_a_file_swapped_for_a_link_out_while_the_node_loads_it_is_never_served(node):
+    files, _process, ros = node
+    answers = {"inside": 0, "refused": 0, "escaped": 0}
+    with swapping(
+        files.store,
+        "race.yaml",
+        files.store / ".race.master",
+        files.outside / "secret.yaml",
+        pause=0.0002,  # the harness's executor needs the interpreter too
+    ) as swaps:
+        for _ in range(LOADS):
+            r = load(ros, "race.yaml")
+            if not r.success:
+                answers["refused"] += 1
+            elif r.calibration.length == pytest.approx(OUTSIDE_LENGTH):
+                answers["escaped"] += 1
+            else:
+                answers["inside"] += 1
+    assert answers["escaped"] == 0, answers
+    assert swaps.swaps >= 50 and sum(answers.values()) == LOADS, (answers, swaps)

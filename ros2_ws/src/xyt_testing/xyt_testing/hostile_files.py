@@ -21,6 +21,8 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,6 +44,7 @@ __all__ = [
     "calibration_text",
     "link_escapes",
     "race_escapes",
+    "swapping",
     "yaml_bomb_seconds",
 ]
 
@@ -110,7 +113,7 @@ class RaceTally:
 
 
 def _swapper(folder: Path, name: str, regular: Path, outside: Path, stop: threading.Event,
-             tally: RaceTally, directory: bool) -> None:  # fmt: skip
+             tally: RaceTally, directory: bool, pause: float = 0.0) -> None:  # fmt: skip
     """Swap folder/name between `regular` (a file or, `directory`, a folder) and a link out."""
     target = folder / name
     link, fresh = folder / f".{name}.link", folder / f".{name}.regular"
@@ -126,6 +129,32 @@ def _swapper(folder: Path, name: str, regular: Path, outside: Path, stop: thread
             os.link(regular, fresh)
             os.replace(fresh, target)  # a regular file again
         tally.swaps += 1
+        if pause:
+            time.sleep(pause)  # leave the interpreter to the other threads (a ROS executor)
+
+
+@contextmanager
+def swapping(
+    folder: Path, name: str, regular: Path, outside: Path, pause: float = 0.0
+) -> Iterator[RaceTally]:
+    """While inside: folder/name swapped in a thread between a hard link of the regular
+    file `regular` and a symbolic link to `outside` (the tally counts the swaps), with
+    `pause` [s] between two swaps."""
+    tally = RaceTally()
+    if not os.path.lexists(folder / name):
+        os.link(regular, folder / name)
+    stop = threading.Event()
+    thread = threading.Thread(
+        target=_swapper,
+        args=(folder, name, regular, outside, stop, tally, False, pause),
+        daemon=True,
+    )
+    thread.start()
+    try:
+        yield tally
+    finally:
+        stop.set()
+        thread.join(timeout=10.0)
 
 
 def race_escapes(work: Path, tries: int = 500, kind: str = "calibration") -> RaceTally:
