@@ -14,7 +14,6 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <test_depend>python3-yaml</test_depend>
 
   <test_depend>xyt_testing</test_depend>
   <test_depend>diagnostic_msgs</test_depend>
@@ -23,6 +22,7 @@
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-mcap-pip</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-yaml</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
