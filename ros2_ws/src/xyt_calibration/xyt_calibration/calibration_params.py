@@ -48,6 +48,13 @@ PARAMETERS: dict[str, tuple[Any, str, float | None]] = {
         "after the servo converged, approach its final target afresh and record that frame",
         None,
     ),
+    "servo_one_step": (
+        True,
+        "without a calibration with kinematics, once lambda and zeta are known: fit the tool "
+        "tip's circle from the first servoed poses and move to each later pose in one step; "
+        "off: servo every such pose iteratively",
+        None,
+    ),
     "servo_gain": (1.0, "[1] fraction of the servo's Newton step taken, (0, 1]", 0.05),
     "servo_max_step": (100e-6, "[m] largest servo step", 1e-7),
     "servo_max_iterations": (25, "measurements per pose before the pose counts as failed", 2),

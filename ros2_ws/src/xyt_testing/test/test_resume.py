@@ -155,7 +155,9 @@ def test_a_resumed_self_run_copies_the_kept_poses_and_collects_only_the_rest(ben
 
     request = SelfRequest(poses=24, theta_step=np.radians(15.0), seed=1)
     thetas = self_calibration_poses(24, np.radians(15.0))
-    partial = _interrupted(bench, "self", run_self, request, after=60)
+    # λ and ζ known, no model: the one-step servo from the circle fitted on line, about a
+    # move per pose after the first two; the resumed run learns the kept poses first
+    partial = _interrupted(bench, "self", run_self, request, after=12)
     assert 0 < len(partial) < 24
     rig = FakeRig(seed=22)
     out = bench("self", rig).run(run_self, replace(request, resume=partial))

@@ -3,7 +3,9 @@
 Servoes the tool tip to one image point at each Θ of the sequence (the paper's 72
 poses 5° apart, or an optimal design), identifies γ, L, τ by differential evolution
 (eq. 2) and reports. With an active calibration that has kinematics and the image
-relation, the servo is the one-step servo (``servo.PosePredictor``).
+relation, the servo is the one-step servo (``servo.PosePredictor``); without one, once
+λ and ζ are known (the scale factor), the one-step servo predicts from the tool tip's
+circle fitted on line from the first poses (``servo.CirclePredictor``).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from xyt_core.model.paper import (
     SELF_CALIBRATION_STEP_RAD,
 )
 from xyt_core.protocol.procedures import zeta_from_jacobian
-from xyt_core.protocol.resume import resume_self
+from xyt_core.protocol.resume import ResumePlan, resume_self
 from xyt_core.protocol.run_common import (
     CalibrationOutcome,
     _after_kept,
@@ -49,8 +51,10 @@ from xyt_core.protocol.servo import (
     JACOBIAN_KEY,
     TARGET_U_KEY,
     TARGET_V_KEY,
+    CirclePredictor,
     PosePredictor,
     ServoConfig,
+    correct_servo_residuals,
     jacobian_to_text,
     servoed_joints,
 )
@@ -83,6 +87,11 @@ class SelfRequest:
     max_bench_s: float = 0.0  # [s] design budget, 0 = none
 
 
+#: dataset metadata "servo": how the poses were servoed, by predictor
+_SERVO_KIND = {PosePredictor: "one-step", CirclePredictor: "one-step (circle fitted on line)",
+               type(None): "iterative"}  # fmt: skip
+
+
 def _self_plan(session: CalibrationSession, req: SelfRequest) -> tuple[Any, Any, float]:
     """The poses, servo target and tolerance of a self-calibration (Refused if bad)."""
     poses = req.poses or SELF_CALIBRATION_POSES
@@ -108,13 +117,29 @@ def _self_plan(session: CalibrationSession, req: SelfRequest) -> tuple[Any, Any,
     return thetas, target, tolerance
 
 
-def _predictor(session: CalibrationSession, target: Any) -> PosePredictor | None:
-    """The one-step servo's predictor from the active calibration (kinematics and image
-    relation: eqs. 1, 8), else None (the iterative servo)."""
+def _predictor(
+    session: CalibrationSession, target: Any, start: tuple[float, float],
+    jacobian: np.ndarray | None, plan: ResumePlan | None,
+) -> PosePredictor | CirclePredictor | None:  # fmt: skip
+    """The one-step servo's predictor: from the active calibration (kinematics and image
+    relation: eqs. 1, 8); without one, the circle fitted on line from the first poses when
+    the image Jacobian is known (λ and ζ, after the scale factor) and `servo_one_step` is on;
+    else None (the iterative servo). A resumed run's kept poses are learned first."""
     cal, _ = session.state.snapshot()
-    if cal is None or not (cal.has_kinematics and cal.has_image):
+    u, v = float(target[0]), float(target[1])
+    predictor: PosePredictor | CirclePredictor
+    if cal is not None and cal.has_kinematics and cal.has_image:
+        predictor = PosePredictor(kinematics_of(cal), camera_of(cal), u, v)
+    elif jacobian is not None and session.settings.servo_one_step:
+        predictor = CirclePredictor(u, v, jacobian, start)
+    else:
         return None
-    return PosePredictor(kinematics_of(cal), camera_of(cal), float(target[0]), float(target[1]))
+    if plan is not None and plan.collected:
+        d = plan.done
+        xs, ys = correct_servo_residuals(d.x, d.y, d.u, d.v, (u, v), predictor.jacobian)
+        for theta, x, y in zip(d.theta, xs, ys, strict=True):
+            predictor.learn(float(theta), float(x), float(y))
+    return predictor
 
 
 def run_self(session: CalibrationSession, req: SelfRequest) -> CalibrationOutcome:
@@ -125,7 +150,6 @@ def run_self(session: CalibrationSession, req: SelfRequest) -> CalibrationOutcom
     if design is not None:
         thetas = design.theta
     plan = _refused_unless(resume_self, req.resume, thetas, target)
-    predictor = _predictor(session, target)
     config = ServoConfig(
         tolerance_px=tolerance, gain=s.servo_gain, max_step_m=s.servo_max_step,
         max_iterations=s.servo_max_iterations,
@@ -135,13 +159,14 @@ def run_self(session: CalibrationSession, req: SelfRequest) -> CalibrationOutcom
     start = _resumed_start(session, plan, target, float(todo[0]))
     jacobian = session.state.servo_jacobian()
     jacobian = _resumed_jacobian(jacobian, plan)
+    predictor = _predictor(session, target, start, jacobian, plan)
     if jacobian is None and predictor is not None:
         jacobian = predictor.jacobian
     metadata: dict[str, Any] = {
         "seed": req.seed, TARGET_U_KEY: target[0], TARGET_V_KEY: target[1],
         "tolerance_px": tolerance,
         "jacobian": "known" if jacobian is not None else "estimated on line",
-        "servo": "one-step" if predictor is not None else "iterative",
+        "servo": _SERVO_KIND[type(predictor)],
     }  # fmt: skip
     if design is not None:
         metadata["design"] = f"optimal ({design.notes[0]}, {len(design)} poses)"

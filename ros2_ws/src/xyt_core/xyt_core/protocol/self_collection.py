@@ -31,6 +31,7 @@ from xyt_core.protocol.rig import (
     pipelined,
 )
 from xyt_core.protocol.servo import (
+    CirclePredictor,
     PosePredictor,
     ServoConfig,
     ServoController,
@@ -86,7 +87,7 @@ def collect_self_calibration(
     max_failed_fraction: float = 0.1,
     reseat: bool = True,
     progress: Progress = _no_progress,
-    predictor: PosePredictor | None = None,
+    predictor: PosePredictor | CirclePredictor | None = None,
 ) -> SelfCollection:
     """For each Theta_n: servo the tool tip to `target` (px) moving X, Y; record the joints.
 
@@ -197,7 +198,7 @@ def _one_step_pose(
     theta: float,
     target: tuple[float, float],
     config: ServoConfig,
-    predictor: PosePredictor,
+    predictor: PosePredictor | CirclePredictor,
     jacobian: np.ndarray,
     first: tuple[CentroidSample, Joints] | None = None,
 ) -> tuple[CentroidSample, Joints, int]:
@@ -257,7 +258,7 @@ def _one_step_sequential(
     thetas: Sequence[float],
     target: tuple[float, float],
     config: ServoConfig,
-    predictor: PosePredictor,
+    predictor: PosePredictor | CirclePredictor,
     jacobian: np.ndarray,
 ) -> Any:
     """(n, theta, finish) per pose: `finish()` moves there and servoes (`_one_step_pose`)."""
@@ -275,13 +276,17 @@ def _one_step_pipelined(
     thetas: Sequence[float],
     target: tuple[float, float],
     config: ServoConfig,
-    predictor: PosePredictor,
+    predictor: PosePredictor | CirclePredictor,
     jacobian: np.ndarray,
 ) -> Any:
     """(n, theta, finish) per pose, in order, with pose n+1's frame taken before pose n's
     `finish()` (resolve its centroid; off target or not found: `_one_step_pose` goes on
-    sequentially). The move to pose n+1 is predicted before pose n is learned."""
+    sequentially). The move to pose n+1 is predicted before pose n is learned; while the
+    predictor is not `ready` (a circle fitted on line from the first poses), each pose is
+    done sequentially, after the one pending."""
     pending: tuple[int, float, PendingSample] | None = None
+    sequential = partial(_one_step_pose, rig, target=target, config=config,
+                         predictor=predictor, jacobian=jacobian)  # fmt: skip
 
     def finisher(n: int, theta: float, frame: PendingSample) -> Callable[[], Any]:
         def finish() -> tuple[CentroidSample, Joints, int]:
@@ -294,6 +299,13 @@ def _one_step_pipelined(
     try:
         for n, theta in enumerate(thetas):
             _check_cancel(rig)
+            if not predictor.ready:
+                if pending is not None:
+                    yield pending[0], pending[1], finisher(*pending)
+                    pending = None
+                if not predictor.ready:
+                    yield n, float(theta), partial(sequential, n=n, theta=float(theta))
+                    continue
             x, y = predictor.predict(float(theta))
             rig.move(x, y, float(theta))
             frame = rig.capture()
@@ -314,7 +326,7 @@ def _one_step_sequence(
     target: tuple[float, float],
     recorder: Recorder,
     config: ServoConfig,
-    predictor: PosePredictor,
+    predictor: PosePredictor | CirclePredictor,
     out: SelfCollection,
     allowed: int,
     progress: Progress,

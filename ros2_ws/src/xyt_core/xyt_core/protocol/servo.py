@@ -33,6 +33,8 @@ from xyt_core.model.kinematics import (
 )
 
 __all__ = [
+    "CircleFit",
+    "CirclePredictor",
     "PosePredictor",
     "ServoConfig",
     "ServoController",
@@ -406,6 +408,9 @@ class PosePredictor:
         if not all(math.isfinite(float(v)) for v in (self.target_u, self.target_v)):
             raise ValueError(f"target must be finite, got ({self.target_u}, {self.target_v})")
 
+    #: the prior predicts from the first pose on (`CirclePredictor` needs poses first)
+    ready: ClassVar[bool] = True
+
     @property
     def jacobian(self) -> np.ndarray:
         """Image Jacobian d(u, v)/d(X, Y) [px/m] of the prior (eq. 8)."""
@@ -453,3 +458,115 @@ class PosePredictor:
             raise ValueError(f"non-finite pose theta={theta} x={x} y={y}")
         q = self._prior(theta)
         self.learned.append((float(theta), x - q[0], y - q[1]))
+
+
+@dataclass(frozen=True)
+class CircleFit:
+    """The tool tip's circle in joint space at the servo target (eq. 1 with p = p* fixed).
+
+    q(Θ) = c − L M⁻¹ (cos(Θ + τ − γ), sin(Θ + τ − γ)), M = [[1, sin γ], [0, cos γ]]:
+    `centre` c = M⁻¹ p* [m], `length` L [m], `tau_minus_gamma` [rad], at the assumed γ.
+    """
+
+    centre: tuple[float, float]
+    length: float
+    tau_minus_gamma: float
+    gamma: float
+    poses: int
+
+    def joints(self, theta: float) -> tuple[float, float]:
+        """Joints (X, Y) [m] on the circle at Θ [rad]."""
+        phi = float(theta) + self.tau_minus_gamma
+        q = np.asarray(self.centre) - self.length * _shear_inverse(self.gamma) @ np.array(
+            [math.cos(phi), math.sin(phi)]
+        )
+        return float(q[0]), float(q[1])
+
+
+def _shear_inverse(gamma: float) -> np.ndarray:
+    """M⁻¹ of the joints → robot frame map M = [[1, sin γ], [0, cos γ]] (eq. 1)."""
+    return np.array([[1.0, -math.tan(gamma)], [0.0, 1.0 / math.cos(gamma)]])
+
+
+@dataclass
+class CirclePredictor:
+    """The one-step servo without a prior model: the tool tip's circle fitted on line.
+
+    With the tip on the fixed image point the joints lie on a circle (`CircleFit`), known
+    from the first two servoed poses up to the γ it assumes (`gamma`: the nominal 0 unless
+    told). Each `learn(theta, x, y)` (the residual-corrected joints on target) refines the
+    fit: centre, L and τ − γ by linear least squares in (c, L cos(τ − γ), L sin(τ − γ)).
+    Once the poses span `HARMONIC_SPAN` of Θ, `predict` takes the general
+    c + B (cos Θ, sin Θ) instead, which holds for any γ (the circle at the assumed γ is one
+    of its members). Before the first two poses it is not `ready`: the first pose is
+    servoed from `start`, the second from the first's joints (Newton moves with the
+    Jacobian known after the scale factor: `jacobian`, px/m). No ROS.
+    """
+
+    target_u: float
+    target_v: float
+    jacobian: np.ndarray
+    start: tuple[float, float]
+    gamma: float = 0.0
+    learned: list[tuple[float, float, float]] = field(default_factory=list)  # theta, x, y
+
+    HARMONIC_SPAN: ClassVar[float] = PosePredictor.HARMONIC_SPAN
+    MIN_POSES: ClassVar[int] = 2
+
+    def __post_init__(self) -> None:
+        values = (self.target_u, self.target_v, *self.start, self.gamma)
+        if not all(math.isfinite(float(v)) for v in values):
+            raise ValueError(f"target, start and gamma must be finite, got {values}")
+        jac = np.asarray(self.jacobian, dtype=float)
+        if jac.shape != (2, 2) or not np.all(np.isfinite(jac)):
+            raise ValueError(f"jacobian must be a finite 2x2 matrix, got {self.jacobian!r}")
+        _check_conditioning(jac, "given jacobian")
+        self.jacobian = jac
+
+    @property
+    def ready(self) -> bool:
+        """True once the circle is fitted (`MIN_POSES` learned): a prediction then lands."""
+        return len(self.learned) >= self.MIN_POSES
+
+    def fit(self) -> CircleFit | None:
+        """The circle through the learned poses (least squares), None before `MIN_POSES`."""
+        if not self.ready:
+            return None
+        t, q = self._data()
+        m_inv = _shear_inverse(self.gamma)
+        # q_n = c − M⁻¹ R(Θ_n) (a, b), with (a, b) = L (cos, sin)(τ − γ): linear in c, a, b
+        rows = np.zeros((2 * len(t), 4))
+        for n, theta in enumerate(t):
+            c, s = math.cos(theta), math.sin(theta)
+            rows[2 * n : 2 * n + 2, :2] = np.eye(2)
+            rows[2 * n : 2 * n + 2, 2:] = -m_inv @ np.array([[c, -s], [s, c]])
+        coef, *_ = np.linalg.lstsq(rows, q.ravel(), rcond=None)
+        return CircleFit(
+            (float(coef[0]), float(coef[1])), float(math.hypot(coef[2], coef[3])),
+            float(math.atan2(coef[3], coef[2])), float(self.gamma), len(t),
+        )  # fmt: skip
+
+    def predict(self, theta: float) -> tuple[float, float]:
+        """Joints (X, Y) [m] expected to put the tool tip on the target at Θ [rad]."""
+        if not self.learned:
+            return float(self.start[0]), float(self.start[1])
+        t, q = self._data()
+        if len(t) >= 3 and np.ptp(t) >= self.HARMONIC_SPAN:
+            basis = np.column_stack([np.ones_like(t), np.cos(t), np.sin(t)])
+            coef, *_ = np.linalg.lstsq(basis, q, rcond=None)
+            x, y = np.array([1.0, math.cos(theta), math.sin(theta)]) @ coef
+            return float(x), float(y)
+        fit = self.fit()
+        if fit is None:  # one pose: its joints (the next is a chord away)
+            return float(q[-1, 0]), float(q[-1, 1])
+        return fit.joints(theta)
+
+    def learn(self, theta: float, x: float, y: float) -> None:
+        """Record joints [m] that had the tool tip on the target at Θ [rad]."""
+        if not all(math.isfinite(v) for v in (theta, x, y)):
+            raise ValueError(f"non-finite pose theta={theta} x={x} y={y}")
+        self.learned.append((float(theta), float(x), float(y)))
+
+    def _data(self) -> tuple[np.ndarray, np.ndarray]:
+        data = np.asarray(self.learned, dtype=float)
+        return data[:, 0], data[:, 1:]

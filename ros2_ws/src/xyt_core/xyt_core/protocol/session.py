@@ -123,6 +123,7 @@ class SessionSettings:
     identify_timeout: float = 600.0
     servo_tolerance: float = 0.3
     servo_reseat: bool = True
+    servo_one_step: bool = True  # without a model: predict from the circle fitted on line
     servo_gain: float = 1.0
     servo_max_step: float = 100e-6
     servo_max_iterations: int = 25
