@@ -158,6 +158,9 @@ SESSION_TOPICS: Mapping[str, SessionTopic] = {
         "xyt_interfaces/msg/Calibration", offered_qos(durability="transient_local")
     ),
     "/diagnostics": SessionTopic("diagnostic_msgs/msg/DiagnosticArray", offered_qos()),
+    # each frame's header (and AOI): a replay gives calibration_node's pipelined path its
+    # "frame taken" and vision_node its AOI offsets, as the live camera did
+    "/camera/camera_info": SessionTopic("sensor_msgs/msg/CameraInfo", offered_qos()),
     "/camera/image_raw": SessionTopic(
         "sensor_msgs/msg/Image", offered_qos(reliability="best_effort"), optional=True
     ),

@@ -163,6 +163,35 @@ def test_pipelined_one_step_servo_revisits_off_target_and_lost_frames():
         assert not moving and q[:2] == pytest.approx([row["x"], row["y"]], abs=0.5e-6)
 
 
+def test_pipelined_one_step_servo_without_a_prior_pipelines_once_the_circle_is_fitted():
+    """No model, λ and ζ known: the first two poses go sequentially (the circle is fitted
+    from them), then each next move goes out before the last frame's centroid is in."""
+    from xyt_core.protocol.servo import CirclePredictor, image_jacobian
+
+    rig, seq = ClockedRig(), ClockedRig(capture=False)
+    jac = image_jacobian(CAMERA.scale, CAMERA.zeta)
+    got = {}
+    for name, r in (("pipelined", rig), ("sequential", seq)):
+        got[name] = collect_self_calibration(
+            UnidirectionalRig(r), self_calibration_poses(24), CENTRE, (0.0, 0.0),
+            Recorder("self"), predictor=CirclePredictor(*CENTRE, jac, (300e-6, 210e-6)),
+        )  # fmt: skip
+    pipe = got["pipelined"]
+    assert len(pipe) == 24 and not pipe.failed and max(pipe.servo_error) <= 1.0
+    assert pipe.frames[:2] == [2, 2] and pipe.frames[2:] == [1] * 22, pipe.frames
+    moves = [e[1] for e in rig.events if e[0] == "move"]
+    centroids = {e[2]: e[1] for e in rig.events if e[0] == "centroid"}
+    # the first two poses' frames are measured, each centroid waited for (two frames a
+    # pose); the later poses' frames are captured, and the move to the next pose goes out
+    # before the centroid (all but the last)
+    frames = [e[2] for e in rig.events if e[0] == "frame"]
+    assert len(frames) == 22 and len(centroids) == 22 + 4
+    assert min(frames) > sorted(centroids)[3]
+    overlapped = sum(1 for f in frames if any(f * FRAME < m < centroids[f] for m in moves))
+    assert overlapped == 22 - 1
+    assert rig.t < seq.t - 0.5 * VISION * 21
+
+
 def test_the_designs_bench_time_takes_the_node_move_overhead():
     from xyt_core.design.bench_time import BenchTiming, LatencyLog
     from xyt_core.protocol.session import SessionSettings
