@@ -25,6 +25,14 @@ L, tau, zeta are unaffected). The classical entry also gives
 `param_error_platform_frame` and `error_over_sigma_platform_frame` against the
 unshifted values, and `targets` both checks.
 
+`self_no_prior` is the protocol's self-calibration as it runs on the fresh graph: nothing
+known but λ and ζ from the scale factor, so the one-step servo predicts each pose from the
+tool tip's circle fitted on line from the first poses (``servo.CirclePredictor``): its
+`bench_s` (the node's clock, first move to last frame), `frames_per_pose`, `sigma` and
+`sigma_ratio` (achieved σ over the paper preset's predicted σ, per parameter) and `servo`
+(the dataset's servo kind); `targets` adds its checks (≤ 30 bench s at time scale 1,
+≤ 1.3 frames per pose, every ratio ≤ 1.05).
+
 Then the designed runs (xyt_core.design) on the same graph, the active (validated) self
 calibration as the design's prior: a self-calibration designed for the paper
 protocol's σ (its predicted σ, ``design.paper_self_calibration_design``, the design's
@@ -63,6 +71,7 @@ from xyt_calibration.demo import DemoConfig, run_demo, summary_lines
 from xyt_core.design.optimal import paper_classical_design, paper_self_calibration_design
 from xyt_core.design.search import camera_frames_within, sigma_floor
 from xyt_core.model.paper import PAPER_CAMERA, PAPER_SELF_CALIBRATION
+from xyt_core.records.dataset import read_dataset
 from xyt_sim.truth import encoder_frame_truth
 
 #: the paper protocols' predicted σ on the simulator (sim.yaml's truth is the paper's)
@@ -259,7 +268,10 @@ def main(argv=None):
         + " of the preset's sigma"
     )
     out["classical"]["floor_within_60_s"] = floor
+    out["self_no_prior"] = _no_prior_entry(steps.get("self"))
+    _show_no_prior(out["self_no_prior"])
     self_d, cla_d = out["self"]["designed"], out["classical"]["designed"]
+    no_prior = out["self_no_prior"]
     out["targets"] = {
         "self_sim_s_under_180": out.get("self", {}).get("sim_s", math.inf) < 180.0,
         "classical_sim_s_under_300": out.get("classical", {}).get("sim_s", math.inf) < 300.0,
@@ -269,6 +281,10 @@ def main(argv=None):
         "self_designed_bench_s_le_30": self_d.get("bench_s", math.inf) <= 30.0,
         "self_designed_sigma_ratio_le_1": _ratios_le_1(self_d),
         "self_designed_frames_per_pose_le_2": self_d.get("frames_per_pose", math.inf) <= 2.0,
+        "self_no_prior_bench_s_le_30": no_prior.get("bench_s", math.inf) <= 30.0,
+        "self_no_prior_frames_per_pose_le_1_3": no_prior.get("frames_per_pose", math.inf) <= 1.3,
+        "self_no_prior_sigma_ratio_le_1_05": bool(no_prior.get("sigma_ratio"))
+        and all(r <= 1.05 for r in no_prior["sigma_ratio"].values()),
         "classical_designed_bench_s_le_60": cla_d.get("bench_s", math.inf) <= 60.0,
         "classical_designed_sigma_ratio_le_1": _ratios_le_1(cla_d),
         "classical_sigma_ratio_le_1_reachable_within_60_s": all(
@@ -281,6 +297,38 @@ def main(argv=None):
     protocol = ("scale", "self", "classical", "validate-self", "validate-classical")
     paper_ok = all(steps.get(n) is not None and steps[n].ok for n in protocol)
     return 0 if paper_ok else 1
+
+
+def _no_prior_entry(step):
+    """The fresh graph's self-calibration (after the scale factor, no model): bench time,
+    frames per pose and σ against the paper preset's predicted σ."""
+    if step is None or not step.ok:
+        return {"error": step.result.message if step else "not run"}
+    r, msg = step.result, step.result.calibration
+    sigma = {n: float(v) for n, v in zip(msg.parameter_names, msg.std_dev, strict=True)}
+    preset = PRESET_SIGMA["self"]
+    return {
+        "poses": int(msg.measurement_count),
+        "bench_s": r.bench_s,
+        "frames": int(r.frames),
+        "frames_per_pose": r.frames_per_pose,
+        "sigma": sigma,
+        "preset_predicted_sigma": preset,
+        "sigma_ratio": {n: sigma[n] / preset[n] for n in sigma if preset.get(n, 0) > 0},
+        "servo": read_dataset(r.dataset_path).metadata.get("servo", ""),
+    }
+
+
+def _show_no_prior(entry):
+    if "error" in entry:
+        print(f"self without a prior: FAILED: {entry['error']}")
+        return
+    ratios = ", ".join(f"{n} {v:.3f}" for n, v in entry["sigma_ratio"].items())
+    print(
+        f"self without a prior ({entry['servo']}): {entry['poses']} poses, "
+        f"{entry['bench_s']:.1f} bench s, {entry['frames_per_pose']:.3f} frames/pose; "
+        f"sigma/preset's predicted sigma: {ratios}"
+    )
 
 
 def _floor_within(bench_s):

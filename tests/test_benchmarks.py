@@ -97,6 +97,7 @@ BENCHMARKS: dict[str, Row] = {
             "self": dict,
             "classical": dict,
             "validation": dict,
+            "self_no_prior": dict,
             "targets": dict,
         },
         seconds=90.0,
