@@ -345,6 +345,8 @@ def test_self_calibration_session_bag_reidentifies_to_the_live_result(self_run):
         topics = reader.topics
         assert topics["/xyt_calibration/measurements"].message_count == 8
         assert topics["/xyt/joint_states"].message_count > 0
+        # every frame's camera_info, so that a replay pipelines as the live session did
+        assert topics["/camera/camera_info"].message_count >= 8
     from xyt_bags.bag_dataset import read_session
 
     recorded = read_dataset(live.dataset_path).metadata["servo_jacobian_px_per_m"]

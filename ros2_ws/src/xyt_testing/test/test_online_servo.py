@@ -155,8 +155,9 @@ def test_without_a_prior_the_bench_takes_about_one_frame_per_pose():
 def test_a_no_prior_one_step_run_identifies_what_the_iterative_servo_does(budget):
     """The same bench servoed both ways: γ, L, τ agree within the Bonferroni bound of the
     two runs' combined σ (independent noise; the bench's own model error is common to both).
-    What the bound still catches: a bias of the one-step servo of 4.15 combined σ in one
-    parameter fails half the runs (about 3 σ of one run: the iterative run's)."""
+    What the bound still catches: a bias of the one-step servo of 4.15 combined σ (5.9 σ of
+    one run) in one parameter fails half the runs; the simulator's noise is seeded here, so
+    a run that passes passes always."""
     sim = _bench(budget, 5)
     iterative_got = collect_self_calibration(
         UnidirectionalRig(SimRig(sim)), self_calibration_poses(72), TARGET, START,
