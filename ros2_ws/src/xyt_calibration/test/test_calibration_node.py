@@ -281,13 +281,15 @@ def test_self_calibration_matches_the_truth(sim, self_run):
     assert result.poses_collected == 8
     assert_matches_truth(result.calibration, sim.truth)
     assert {f.stage for f in feedback} == {"servo", "identify"}
-    # The Jacobian comes from the scale path: a 66 um chord per 45 deg step is servoed
-    # out in a few iterations.
+    # The Jacobian comes from the scale path and no model is active: the one-step servo
+    # fits the tool tip's circle from the first two poses (a 66 um chord per 45 deg step,
+    # servoed out in a few frames) and predicts the rest.
     assert max(f.servo_iterations for f in feedback if f.stage == "servo") <= 6
     data = read_dataset(result.dataset_path)
-    # each pose is recorded after a fresh approach: off target by the stage's
-    # positioning noise (0.1 um ~ 0.1 px), within 10 tolerances, corrected before identifying
-    assert len(data) == 8 and np.all(data.servo_error <= 3.0) and np.median(data.servo_error) < 0.5
+    assert data.metadata["servo"] == "one-step (circle fitted on line)"
+    # each pose's frame is kept within the one-step servo's 1 px acceptance, its residual
+    # corrected before identifying
+    assert len(data) == 8 and np.all(data.servo_error <= 1.0)
     # lambda and zeta known: the servo's Jacobian is recorded, and the residuals
     # within the tolerance were corrected with it before identification
     assert len(data.metadata["servo_jacobian_px_per_m"].split()) == 4

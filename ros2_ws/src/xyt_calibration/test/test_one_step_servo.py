@@ -69,9 +69,11 @@ def test_a_no_prior_one_step_run_identifies_what_the_iterative_servo_does(tmp_pa
     kinds = {read_dataset(r.dataset_path).metadata["servo"] for r in (one_step, iterative)}
     assert kinds == {"one-step (circle fitted on line)", "iterative"}
     # the first two poses are servoed (a Newton move each, or a few from the workspace
-    # centre), every later one arrives in one frame but for the odd noisy prediction
-    assert one_step.frames_per_pose <= 1.3, one_step.frames
-    assert iterative.frames_per_pose > 2.0, iterative.frames  # today's ~3.4 with the re-seat
+    # centre), every later one arrives in one frame but for the odd noisy prediction and,
+    # on a loaded machine, the frames the vision node dropped (each pose measured again:
+    # 34 frames for 24 poses at load 45, 1.0 a pose in the ROS-free tests)
+    assert one_step.frames_per_pose <= 1.6, one_step.frames
+    assert one_step.frames_per_pose < 0.5 * iterative.frames_per_pose, iterative.frames
     assert one_step.bench_s < iterative.bench_s
     a, b = one_step.calibration, iterative.calibration
     assert_matches_truth(a, truth)
