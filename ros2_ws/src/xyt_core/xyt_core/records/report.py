@@ -297,6 +297,54 @@ class RunReport(ReportPlots):
             )
         self._sections["extended"] = _Section(title, body, 2)
 
+    def add_commission(
+        self, names: Any, steps: dict[str, Any], verdict: Any, record_path: str = ""
+    ) -> None:
+        """A commissioning's summary page: each step (``commissioning.StepRecord``) with its
+        bench seconds and a link to its own report, then the verdict
+        (``commissioning.Verdict``): the active model, its AP and RP beside the paper's, and
+        its predicted σ per test point against the measured one."""
+        rows, total = [], 0.0
+        for name in names:
+            s = steps[name]
+            link = "—"
+            if s.report_path:
+                target = Path(s.report_path) / "summary.md"
+                link = f"[{Path(s.report_path).name}]({os.path.relpath(target, self.path)})"
+            if math.isfinite(s.bench_s):
+                total += s.bench_s
+            rows.append([name, s.status, _fmt(s.bench_s, 1.0, 1), _fmt(s.predicted_bench_s, 1.0, 1),
+                         str(s.resumed or ""), link])  # fmt: skip
+        rows.append(["total", "", f"{total:.1f}", "", "", ""])
+        body = _markdown_table(
+            ["step", "status", "bench s", "predicted bench s", "resumed", "report"], rows
+        )
+        if record_path:
+            body += f"\n\nRecord (resume with it): `{record_path}`."
+        self._sections["steps"] = _Section("Commissioning steps", body, 0)
+        paper = PAPER_FIGURES.get(verdict.model, {})
+        lines = [
+            f"**Active: the {verdict.model} model**, AP = {verdict.ap_m * 1e6:.3f} µm, RP = "
+            f"{verdict.rp_m * 1e6:.3f} µm (paper: AP ≈ {paper.get('AP_um', math.nan):g} µm, "
+            f"RP ≈ {paper.get('RP_um', math.nan):g} µm); {verdict.other}.",
+        ]
+        pred, meas = verdict.predicted_sigma_m, verdict.measured_sigma_m
+        if meas:
+            point_rows = [
+                [f"P{i + 1}", _fmt(pred[i] if i < len(pred) else math.nan, 1e6, 3),
+                 _fmt(m, 1e6, 3)]
+                for i, m in enumerate(meas)
+            ]  # fmt: skip
+            lines.append(
+                _markdown_table(["point", "predicted σ [µm]", "measured σ [µm]"], point_rows)
+            )
+            lines.append(
+                "Measured σ: the radial RMS error of the attained positions about the target "
+                "(it includes the centroid's noise); predicted σ: the tool tip's radial 1σ "
+                "from the parameter covariance and the repeatability."
+            )
+        self._sections["verdict"] = _Section("Verdict", "\n\n".join(lines), 10)
+
     def add_note(self, key: str, title: str, text: str, order: int = 9) -> None:
         """A free section (e.g. the robot frame location, or why a step failed)."""
         self._sections[key] = _Section(title, text, order)
