@@ -28,6 +28,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "action/MoveToolTip.action"
   "action/IdentifyDataset.action"
   "action/Reanchor.action"
+  "action/Commission.action"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

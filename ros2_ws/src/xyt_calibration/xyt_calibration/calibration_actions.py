@@ -35,6 +35,7 @@ from xyt_core.records.text import MESSAGE_LIMIT, bounded
 from xyt_interfaces.action import (
     CalibrateScale,
     ClassicalCalibrate,
+    Commission,
     IdentifyDataset,
     MoveToolTip,
     Reanchor,
@@ -43,6 +44,7 @@ from xyt_interfaces.action import (
 )
 from xyt_interfaces.msg import Iso9283Point
 
+from xyt_calibration.calibration_commission import execute_commission, make_reference_client
 from xyt_calibration.calibration_context import CalibrationContext
 from xyt_calibration.calibration_io import RosRig
 from xyt_calibration.calibration_outputs import NS
@@ -65,6 +67,7 @@ class CalibrationActions:
     def __init__(self, ctx: CalibrationContext) -> None:
         self.ctx = ctx
         self._last_drift_check: float | None = None  # [s, node clock] see drift_check
+        self.reference_client = make_reference_client(ctx)  # Commission's reference step
 
     def serve(self) -> None:
         """The action servers, under ``/xyt_calibration``."""
@@ -76,6 +79,7 @@ class CalibrationActions:
             (Validate, "validate", self._execute_validate),
             (MoveToolTip, "move_tool_tip", self._execute_move_tool_tip),
             (Reanchor, "reanchor", self._execute_reanchor),
+            (Commission, "commission", self._execute_commission),
         ):
             SafeActionServer(
                 node,
@@ -197,19 +201,7 @@ class CalibrationActions:
     ) -> Any:
         """`procedure(request)` on a new session; a failure's partial result goes in `result`."""
         rig = RosRig(self.ctx.node, self.ctx.driver, self.ctx.inputs, self.ctx.p, goal_handle)
-        session = CalibrationSession(
-            sequence,
-            rig,
-            self.ctx.state,
-            self.ctx.runner,
-            sessions_dir=self.ctx.roots.roots["sessions"],
-            reports_dir=self.ctx.roots.roots["reports"],
-            settings=SessionSettings.from_parameters(self.ctx.p),
-            limits=self.ctx.driver.limits,
-            recording=bag,
-            events=self.ctx.outputs,
-            progress=progress,
-        )
+        session = self.new_session(sequence, rig, bag, progress)
         try:
             return session.run(procedure, request)
         except ProcedureError:
@@ -227,7 +219,33 @@ class CalibrationActions:
                     f"{rig.bench_span_s():.2f} bench s ({mode}); {rig.latency.text()}"
                 )
 
+    def new_session(
+        self,
+        sequence: str,
+        rig: RosRig,
+        bag: Any,
+        progress: Callable[[ProgressEvent], None],
+        settings: SessionSettings | None = None,
+    ) -> CalibrationSession:
+        """A session of one run on `rig` (settings: the node's parameters unless given)."""
+        return CalibrationSession(
+            sequence,
+            rig,
+            self.ctx.state,
+            self.ctx.runner,
+            sessions_dir=self.ctx.roots.roots["sessions"],
+            reports_dir=self.ctx.roots.roots["reports"],
+            settings=settings or SessionSettings.from_parameters(self.ctx.p),
+            limits=self.ctx.driver.limits,
+            recording=bag,
+            events=self.ctx.outputs,
+            progress=progress,
+        )
+
     # -- the actions: goal -> request, progress -> feedback, outcome -> result ------------------
+
+    def _execute_commission(self, goal_handle: Any, result: Any, bag: Any) -> Any:
+        return execute_commission(self, goal_handle, result, bag)
 
     def _execute_scale(self, goal_handle: Any, result: Any, bag: Any) -> Any:
         goal, feedback = goal_handle.request, CalibrateScale.Feedback()

@@ -9,6 +9,8 @@ and shows progress.
     calibrate validate [--model self|classical]       Validate (ISO 9283)
     calibrate move robot|image A B [--theta DEG]      MoveToolTip
     calibrate reanchor [--poses N] [--no-apply]       Reanchor: re-estimate the drift (seconds)
+    calibrate commission [--poses N] [--resume RECORD]  Commission: every step of a new bench,
+                                                      the better validated model made active
     calibrate identify --dataset FILE|--bag BAG ...   offline identification (no ROS):
                                                       `identify_cli`, also ``identify``
     calibrate export-urdf [--calibration FILE] [-o FILE]   URDF of a calibration (no ROS)
@@ -40,7 +42,8 @@ from typing import Any
 PROG = "calibrate"
 ALIASES = ("self_calib",)
 SUBCOMMANDS = (
-    "self", "scale", "classical", "validate", "move", "reanchor", "identify", "export-urdf",
+    "self", "scale", "classical", "validate", "move", "reanchor", "commission", "identify",
+    "export-urdf",
 )  # fmt: skip
 ACTIONS = {
     "scale": ("CalibrateScale", "calibrate_scale"),
@@ -49,6 +52,7 @@ ACTIONS = {
     "validate": ("Validate", "validate"),
     "move": ("MoveToolTip", "move_tool_tip"),
     "reanchor": ("Reanchor", "reanchor"),
+    "commission": ("Commission", "commission"),
 }
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_CANCELLED = 0, 1, 2, 130
 RESUME_HELP = (
@@ -268,6 +272,10 @@ def describe_result(kind: str, result: Any) -> list[str]:
                 f"  measured ({result.u:.2f}, {result.v:.2f}) px, "
                 f"error {result.error_m * 1e6:.3f} µm"
             )
+    elif kind == "commission":
+        from xyt_calibration.commission_cli import describe_commission
+
+        return describe_commission(result)
     elif kind == "reanchor":
         lines.append(
             f"Re-anchor ({result.poses} poses, {result.bench_s:.1f} s): tool tip shifted "
@@ -322,6 +330,10 @@ def build_goal(client: CalibrationClient, args: argparse.Namespace) -> Any:
         return client.goal(
             "validate", model=args.model, cycles=args.cycles, theta=math.radians(args.theta_deg)
         )
+    if kind == "commission":
+        from xyt_calibration.commission_cli import commission_fields
+
+        return client.goal("commission", **commission_fields(args))
     if kind == "reanchor":
         fields = dict(
             poses=args.poses,
@@ -460,6 +472,15 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         "--no-apply", action="store_true", help="only measure: do not update the drift model"
     )
 
+    from xyt_calibration import commission_cli
+
+    k = sub.add_parser(
+        "commission", parents=[common],
+        help="commission a new bench: reference as needed, scale, self, classical (designed, "
+        "extended), ISO 9283 validation of both, the better model made active, one report",
+    )  # fmt: skip
+    commission_cli.add_arguments(k)
+
     sub.add_parser(
         "identify",
         add_help=False,
@@ -593,10 +614,16 @@ def run_goal(client: CalibrationClient, kind: str, goal: Any, timeout: float | N
     """Send one goal with a progress bar; print the outcome; return the exit code."""
     from action_msgs.msg import GoalStatus
 
-    bar = ProgressBar(ACTIONS[kind][0])
+    if kind == "commission":
+        from xyt_calibration.commission_cli import StepBars
 
-    def on_feedback(fb: Any) -> None:
-        bar.update(float(getattr(fb, "progress", 0.0)), feedback_detail(kind, fb))
+        bar: Any = StepBars()
+        on_feedback: Callable[[Any], None] = bar.update
+    else:
+        bar = ProgressBar(ACTIONS[kind][0])
+
+        def on_feedback(fb: Any) -> None:
+            bar.update(float(getattr(fb, "progress", 0.0)), feedback_detail(kind, fb))
 
     try:
         status, result = client.run(kind, goal, on_feedback, timeout)
@@ -620,6 +647,9 @@ def _partial(kind: str, result: Any) -> None:
         print(f"Dataset (partial): {result.dataset_path}")
         if kind in ("self", "classical"):
             print(f"  resume it: {PROG} {kind} <same options> --resume {result.dataset_path}")
+    if getattr(result, "record_path", ""):
+        print(f"Record: {result.record_path}")
+        print(f"  resume it: {PROG} commission <same options> --resume {result.record_path}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -62,6 +62,10 @@ __all__ = [
     "STEPS",
     "StepRecord",
     "Verdict",
+    "choose",
+    "measured_sigmas",
+    "new_record",
+    "read_record",
     "run_commissioning",
 ]
 
@@ -249,9 +253,8 @@ def run_commissioning(
     if req.cycles and req.cycles < 2:
         raise Refused(f"ISO 9283 repeatability needs at least 2 cycles, got {req.cycles}")
     settings = replace(host.settings, error_model=req.error_model)
-    record = req.resume or CommissionRecord(host.sessions_dir / f"{utc_slug()}-commission.json")
-    if req.resume is not None:
-        _remember_done(host, record)
+    record = req.resume or new_record(host.sessions_dir)
+    _remember_done(host, record)
     etas = {s: step_eta_s(s, req, settings, host.state) for s in STEPS}
     for index, step in enumerate(STEPS):
         rec = record.steps[step]
@@ -449,6 +452,11 @@ def _finish(host: CommissionHost, record: CommissionRecord) -> CommissionOutcome
     total = sum(s.bench_s for s in record.steps.values() if math.isfinite(s.bench_s))
     message = f"commissioned in {total:.1f} bench s; {verdict.text()}; report {path}"
     return CommissionOutcome(record, verdict, cal, str(report.path), host.urdf_path(), message)
+
+
+def new_record(sessions_dir: Path) -> CommissionRecord:
+    """A fresh record, every step pending (written once the first step starts)."""
+    return CommissionRecord(Path(sessions_dir) / f"{utc_slug()}-commission.json")
 
 
 def read_record(path: Path, text: str) -> CommissionRecord:
