@@ -46,8 +46,18 @@ every ratio ≤ 1 and ≤ 2 frames per pose; classical ≤ 60 bench s with every
 
     python benchmarks/calibration_sim.py [--time-scale 1.0] [--quick | --smoke]
 
+`commission` (`commission_entry`): the whole commissioning (calibration_node's Commission
+goal, ``xyt_core.protocol.commissioning``: reference as needed, scale, self, validation
+of the self model, designed classical with the extended model, validation of the
+classical model, the better one active) from a fresh graph, on the `ideal` and the
+`bench` error budget: per budget `bench_s` per step and `total_bench_s`, `wall_s`,
+`verdict` (`model`, `AP_um`, `RP_um`, `predicted_sigma_um` and `measured_sigma_um` per
+test point), each validation's `AP_um` / `RP_um` and whether it was compensated, and
+`targets.total_bench_s_le_300_on_bench`. `--no-commission` leaves it out.
+
 `--smoke` (the test suite's short mode, tests/test_benchmarks.py): every step on tiny
-sizes (8 poses, 40 measurements, 2 cycles, an 8-pose design); its figures mean nothing.
+sizes (8 poses, 40 measurements, 2 cycles, an 8-pose design; the commissioning with 8
+poses, a 10 bench s classical design and 2 cycles); its figures mean nothing.
 """
 
 from __future__ import annotations
@@ -164,6 +174,7 @@ def main(argv=None):
         "--smoke", action="store_true", help="the test suite's short mode: tiny sizes"
     )
     parser.add_argument("--workdir", type=Path, default=None)
+    parser.add_argument("--no-commission", action="store_true", help="leave out `commission`")
     args = parser.parse_args(argv)
     config = DemoConfig(
         time_scale=args.time_scale,
@@ -277,10 +288,76 @@ def main(argv=None):
     }
     print("targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in
                                   out["targets"].items()))  # fmt: skip
+    if not args.no_commission:
+        out["commission"] = commission_entry(args, config.workdir)
     print(json.dumps(out, allow_nan=True))
     protocol = ("scale", "self", "classical", "validate-self", "validate-classical")
     paper_ok = all(steps.get(n) is not None and steps[n].ok for n in protocol)
     return 0 if paper_ok else 1
+
+
+#: per budget, the commissioning's per-step options: the defaults (the paper's 72 poses, a
+#: 90 bench s classical design, 30 cycles), --quick and --smoke sizes
+COMMISSION_SIZES = {
+    "full": {},
+    "quick": {"self_poses": 24, "self_theta_step": math.radians(15.0), "cycles": 5,
+              "classical_max_bench_s": 30.0},
+    "smoke": {"self_poses": 8, "self_theta_step": math.radians(45.0), "cycles": 2,
+              "scale_repetitions": 2, "classical_max_bench_s": 10.0},
+}  # fmt: skip
+
+
+def commission_entry(args, workdir):
+    """The `commission` entry: one commissioning from a fresh graph per error budget."""
+    from xyt_calibration.demo import CommissionDemo, commission_lines, run_commission_demo
+
+    size = "smoke" if args.smoke else "quick" if args.quick else "full"
+    entry = {"sizes": size}
+    for budget in ("ideal", "bench"):
+        config = DemoConfig(time_scale=args.time_scale, error_budget=budget,
+                            workdir=Path(workdir) / f"commission-{budget}")  # fmt: skip
+        try:
+            demo: CommissionDemo = run_commission_demo(config, COMMISSION_SIZES[size],
+                                                       say=print, progress=False)  # fmt: skip
+        except Exception as exc:  # noqa: BLE001 - the entry says why, the others stand
+            entry[budget] = {"error": repr(exc)[:300]}
+            continue
+        print(f"commission on {budget}:")
+        print("\n".join(commission_lines(demo, args.time_scale)))
+        entry[budget] = _commission_figures(demo)
+    bench = entry.get("bench", {}).get("total_bench_s", math.inf)
+    entry["targets"] = {"total_bench_s_le_300_on_bench": bench <= 300.0}
+    return entry
+
+
+def _commission_figures(demo):
+    from xyt_calibration.commission_cli import read_record_file
+
+    r = demo.result
+    record = read_record_file(r.record_path).get("steps", {})
+    out = {
+        "ok": demo.ok,
+        "message": r.message[:300],
+        "bench_s": dict(zip(r.steps, r.step_bench_s, strict=True)),
+        "total_bench_s": r.bench_s,
+        "wall_s": demo.wall_s,
+        "sim_s": demo.sim_s,
+        "validation": {
+            m: {
+                "AP_um": record.get(f"validate-{m}", {}).get("ap_m", math.nan) * 1e6,
+                "RP_um": record.get(f"validate-{m}", {}).get("rp_m", math.nan) * 1e6,
+                "compensated": bool(record.get(f"validate-{m}", {}).get("compensated")),
+            }
+            for m in ("self", "classical")
+        },  # fmt: skip
+    }
+    if demo.ok:
+        out["verdict"] = {
+            "model": r.active_model, "AP_um": r.ap_m * 1e6, "RP_um": r.rp_m * 1e6,
+            "predicted_sigma_um": [v * 1e6 for v in r.predicted_sigma_m],
+            "measured_sigma_um": [v * 1e6 for v in r.measured_sigma_m],
+        }  # fmt: skip
+    return out
 
 
 def _floor_within(bench_s):

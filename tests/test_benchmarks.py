@@ -98,6 +98,7 @@ BENCHMARKS: dict[str, Row] = {
             "classical": dict,
             "validation": dict,
             "targets": dict,
+            "commission": dict,
         },
         seconds=90.0,
     ),

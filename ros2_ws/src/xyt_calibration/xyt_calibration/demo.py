@@ -1,11 +1,19 @@
-"""The main job: calibrate and validate the simulated micropositioner, end to end.
+"""The main job: commission the simulated micropositioner, end to end (`demo`).
 
 Brings up the simulated graph (sim_stage, sim_camera, vision_node, calibration_node)
-as processes and runs, through the calibration node's actions: scale factor
-(eq. 7) -> self-calibration (II-B) -> classical calibration (II-C) -> ISO 9283
-validation of both models (IV-B). Prints the identified parameters beside the
-simulator's truth and the paper's values, AP / RP beside the paper's figures,
-and the path of a report folder that gathers every step.
+as processes, on the ``bench`` error budget by default (``--error-budget ideal`` for the
+kinematic model's errors alone), and sends calibration_node's Commission goal, the
+command a user runs on a new bench (``calibrate commission``): reference where needed,
+scale factor (eq. 7), self-calibration (II-B), ISO 9283 validation of the self model,
+classical calibration (II-C; designed, extended error model), validation of the
+classical model, the better one made active (``xyt_core.protocol.commissioning``). Prints
+a bar per step with its ETA, each step's bench seconds, the identified parameters beside
+the simulator's truth and the paper's values, AP / RP of both models (plain and
+compensated) beside the paper's figures, the verdict and the report.
+
+`run_demo` is the paper protocol step by step, one action per step (scale, self,
+classical, both validations, then `DemoConfig.extra_steps`): the benchmarks'
+(benchmarks/calibration_sim.py, accuracy.py) fixed sequence.
 
 Note on the truth of u0, v0: the simulated encoders read the motor side of the
 stages, which leads the platform by half the backlash in the direction of
@@ -327,7 +335,8 @@ def run_demo(
     on_node: Callable[[Any], None] | None = None,
     on_step: Callable[[str], None] | None = None,
 ) -> tuple[dict[str, StepOutcome], dict[str, float], Path, Path]:
-    """Bring up the graph, run every step; returns (steps, truth, report path, workdir).
+    """Bring up the graph, run the paper protocol one action per step (the benchmarks'
+    sequence); returns (steps, truth, report path, workdir).
 
     on_node(node): called with the demo's (spun, sim-time) node before the first step,
     e.g. to subscribe to the simulator's ground truth (benchmarks/accuracy.py);
@@ -482,6 +491,136 @@ def summary_lines(
     return lines
 
 
+@dataclass
+class CommissionDemo:
+    """What one commissioning of the simulated bench gave."""
+
+    status: int
+    result: Any  # Commission.Result
+    truth: dict[str, float]
+    workdir: Path
+    wall_s: float
+    sim_s: float
+
+    @property
+    def ok(self) -> bool:
+        from action_msgs.msg import GoalStatus
+
+        return self.status == GoalStatus.STATUS_SUCCEEDED
+
+
+def run_commission_demo(
+    config: DemoConfig,
+    goal_fields: dict[str, Any],
+    say: Callable[[str], None] = print,
+    progress: bool = True,
+    on_feedback: Callable[[Any], None] | None = None,
+) -> CommissionDemo:
+    """Bring up the graph (`config`'s time scale, budget, workdir) and send one Commission
+    goal with `goal_fields`; with `on_feedback`, each feedback goes there too."""
+    from rclpy.signals import SignalHandlerOptions
+
+    from xyt_calibration.commission_cli import StepBars
+    from xyt_calibration.self_calib import CalibrationClient, sim_params
+    from xyt_calibration.sim_graph import SimGraph, graph_node
+
+    workdir = config.workdir or Path(tempfile.mkdtemp(prefix="xyt-demo-"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    if config.private_domain:
+        claim_domain_id()  # the simulated graph must never reach a real bench
+    params = sim_params(workdir)
+    for node_name, values in config.graph_params.items():
+        params.setdefault(node_name, {}).update(values)
+    graph = SimGraph(time_scale=config.time_scale, params=params, log_dir=workdir / "logs",
+                     error_budget=config.error_budget, budget_seed=config.budget_seed)  # fmt: skip
+    say(
+        f"starting the simulated graph (time scale {config.time_scale:g}, ROS domain "
+        f"{os.environ.get('ROS_DOMAIN_ID', '0')}, error budget {config.error_budget} seed "
+        f"{config.budget_seed}); files in {workdir}"
+    )
+    init = {"signal_handler_options": SignalHandlerOptions.NO}
+    with graph_node(graph, f"xyt_demo_{os.getpid()}", init=init) as node:
+        observer = GraphObserver(node)
+        truth = read_truth(node)
+        client = CalibrationClient(node)
+        bars = StepBars() if progress else None
+
+        def feedback(fb: Any) -> None:
+            if bars is not None:
+                bars.update(fb)
+            if on_feedback is not None:
+                on_feedback(fb)
+
+        t0, s0 = time.monotonic(), observer.sim_now()
+        try:
+            status, result = client.run("commission", client.goal("commission", **goal_fields),
+                                        feedback, config.step_timeout)  # fmt: skip
+        finally:
+            if bars is not None:
+                bars.close()
+        return CommissionDemo(status, result, truth, workdir, time.monotonic() - t0,
+                              observer.sim_now() - s0)  # fmt: skip
+
+
+def commission_lines(demo: CommissionDemo, time_scale: float = 1.0) -> list[str]:
+    """Each step's bench seconds, both models against the truth and the paper, AP / RP of
+    both (plain / compensated) beside the paper's, and the verdict."""
+    from xyt_common.calibration_msg import calibration_to_msg
+    from xyt_core.records.calibration import CalibrationFileError, read_calibration
+
+    from xyt_calibration.commission_cli import describe_commission, read_record_file
+
+    truth, result = demo.truth, demo.result
+    encoder = encoder_frame_truth(truth)
+    record = read_record_file(result.record_path).get("steps", {})
+    lines = describe_commission(result)
+    for method in ("self", "classical"):
+        step = record.get("validate-self" if method == "self" else method, {})
+        path = step.get("calibration_path", "")
+        try:
+            msg = calibration_to_msg(read_calibration(path)) if path else None
+        except CalibrationFileError:
+            msg = None
+        if msg is None:
+            continue
+        lines += [
+            "",
+            f"{'Self' if method == 'self' else 'Classical'} calibration "
+            f"({msg.measurement_count} measurements):",
+            format_table(
+                ["parameter", "identified ± σ", "truth", "error/σ", "paper"],
+                parameter_rows(method, msg, truth, encoder),
+            ),  # fmt: skip
+        ]
+    rows = []
+    for model in ("self", "classical"):
+        v = record.get(f"validate-{model}", {})
+        if not math.isfinite(v.get("ap_m", math.nan)):
+            continue
+        rows.append([
+            model, "compensated" if v.get("compensated") else "plain",
+            f"{v['ap_m'] * 1e6:.3f}", f"{PAPER_AP_UM[model]:g}",
+            f"{v['rp_m'] * 1e6:.3f}", f"{PAPER_RP_UM[model]:g}",
+        ])  # fmt: skip
+    if rows:
+        lines += [
+            "",
+            "ISO 9283 validation (largest over the 5 test points):",
+            format_table(
+                ["model", "model used", "AP [µm]", "paper AP", "RP [µm]", "paper RP"], rows
+            ),  # fmt: skip
+        ]
+    lines += [
+        "",
+        "error/σ of u0, v0: against the camera's truth, and (enc.) against the truth of the",
+        "model the joints see (the encoders lead the platform by half the backlash).",
+        f"Wall time {demo.wall_s:.0f} s, simulated {demo.sim_s:.0f} s"
+        + (f" at {time_scale:g}x real time" if time_scale != 1.0 else "")
+        + ".",
+    ]
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: `ros2 run xyt_calibration demo` (or `./run demo`)."""
     from rclpy.utilities import remove_ros_args
@@ -489,63 +628,48 @@ def main(argv: list[str] | None = None) -> int:
     raw = list(sys.argv if argv is None else argv)
     parser = argparse.ArgumentParser(
         prog="demo",
-        description="Calibrate and validate the simulated XYTheta micropositioner: scale "
-        "factor, self-calibration, classical calibration, ISO 9283 validation of both models.",
+        description="Commission the simulated XYTheta micropositioner (calibrate commission on "
+        "the simulator): reference, scale factor, self-calibration, classical calibration "
+        "(designed, extended model), ISO 9283 validation of both models, the better one active.",
     )
     parser.add_argument("--time-scale", type=float, default=4.0, help="simulated s per real s")
-    parser.add_argument(
-        "--poses",
-        type=int,
-        default=SELF_CALIBRATION_POSES,
-        help=f"self-calibration poses ({SELF_CALIBRATION_POSES})",
-    )
-    parser.add_argument("--step-deg", type=float, default=5.0, help="Theta step [deg] (5)")
-    parser.add_argument(
-        "--measurements",
-        type=int,
-        default=CLASSICAL_MEASUREMENTS,
-        help=f"classical ({CLASSICAL_MEASUREMENTS})",
-    )
-    parser.add_argument("--cycles", type=int, default=30, help="ISO 9283 cycles (30)")
-    parser.add_argument("--seed", type=int, default=0, help="differential evolution seed")
     parser.add_argument("--workdir", type=Path, help="where the store, data, reports go")
     parser.add_argument(
-        "--error-budget", default="ideal", metavar="NAME|FILE",
-        help="the simulated bench's error budget: ideal, bench or a YAML file (ideal)",
+        "--error-budget", default="bench", metavar="NAME|FILE",
+        help="the simulated bench's error budget: bench, ideal or a YAML file (bench)",
     )  # fmt: skip
     parser.add_argument(
         "--budget-seed", type=int, default=0, metavar="N",
         help="which bench of the budget's make (seed of its error shapes; 0)",
     )  # fmt: skip
     parser.add_argument(
-        "--quick", action="store_true", help="24 poses at 15 deg, 300 measurements, 10 cycles"
-    )
+        "--quick", action="store_true",
+        help="24 poses at 15 deg, a 30 bench s classical design, 10 cycles",
+    )  # fmt: skip
+    from xyt_calibration import commission_cli
+
+    commission_cli.add_arguments(parser)
     args = parser.parse_args(remove_ros_args(raw)[1:])
-    config = DemoConfig(
-        time_scale=args.time_scale,
-        poses=24 if args.quick else args.poses,
-        theta_step_deg=15.0 if args.quick else args.step_deg,
-        measurements=300 if args.quick else args.measurements,
-        cycles=10 if args.quick else args.cycles,
-        seed=args.seed,
-        workdir=args.workdir,
-        error_budget=args.error_budget,
-        budget_seed=args.budget_seed,
-    )
+    if args.quick:
+        args.poses, args.step_deg = args.poses or 24, args.step_deg or 15.0
+        args.max_bench_s, args.cycles = args.max_bench_s or 30.0, 10
+    config = DemoConfig(time_scale=args.time_scale, workdir=args.workdir,
+                        error_budget=args.error_budget, budget_seed=args.budget_seed)  # fmt: skip
     from xyt_calibration.self_calib import GoalFailed
     from xyt_calibration.sim_graph import GraphError
 
     try:
-        steps, truth, report, _ = run_demo(config)
+        demo = run_commission_demo(config, commission_cli.commission_fields(args))
     except KeyboardInterrupt:
         print("\ndemo interrupted", file=sys.stderr)
         return 130
     except (GraphError, GoalFailed, RuntimeError) as exc:
         print(f"demo: {exc}", file=sys.stderr)
         return 1
-    print("\n".join(summary_lines(steps, truth, config.time_scale)))
-    print(f"\nReport: {report}")
-    return 0 if len(steps) == 5 and all(s.ok for s in steps.values()) else 1
+    if not demo.ok:
+        print(f"demo: commissioning failed: {demo.result.message}", file=sys.stderr)
+    print("\n".join(commission_lines(demo, config.time_scale)))
+    return 0 if demo.ok else 1
 
 
 if __name__ == "__main__":
