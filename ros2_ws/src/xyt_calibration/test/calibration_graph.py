@@ -36,6 +36,7 @@ REFUSED_GOALS: dict[str, dict[str, Any]] = {
     "validate": {"model": "warm-up"},  # model must be 'self', 'classical' or empty
     "move": {"frame": "warm-up", "theta": float("nan")},  # finite target, known frame
     "reanchor": {"poses": 1},  # needs at least 3 poses (or a calibration)
+    "commission": {"cycles": 1},  # ISO 9283 repeatability needs at least 2 cycles
 }
 
 

@@ -309,11 +309,14 @@ def _bench_of(session: CalibrationSession) -> float:
 
 
 def _scale(host: CommissionHost, req: CommissionRequest, s: SessionSettings,
-           _record: CommissionRecord, rec: StepRecord, on_event: Any) -> None:  # fmt: skip
+           record: CommissionRecord, rec: StepRecord, on_event: Any) -> None:  # fmt: skip
     session = host.session("scale", s, on_event)
     out = session.run(run_scale, replace(req.scale, apply=True))
     rec.bench_s = _bench_of(session)
     rec.dataset_path, rec.report_path, rec.message = out.dataset_path, out.report_path, out.message
+    active, _ = host.state.snapshot()  # λ, its σ and ζ, as made active
+    if active is not None:
+        rec.calibration_path = str(write_calibration(record.folder / "scale.yaml", active))
 
 
 def _calibrated(host: CommissionHost, sequence: str, request: Any, run: Any, s: SessionSettings,
