@@ -111,6 +111,31 @@ def test_design_options_become_goal_fields_and_the_result_shows_bench_time():
     assert "bench time 25.5 s, 73 frames, 1.01 frames per pose" in text
 
 
+def test_commission_goal_is_si_and_its_result_reads_as_steps_and_verdict():
+    args = parse(["commission", "--poses", "24", "--step-deg", "15", "--max-bench-s", "40",
+                  "--resume", "run-commission.json"])  # fmt: skip
+    kind, fields = build_goal(_FakeClient(), args)
+    assert kind == "commission" and fields["self_poses"] == 24
+    assert fields["self_theta_step"] == pytest.approx(math.radians(15))
+    assert fields["classical_max_bench_s"] == 40.0 and fields["classical_design"] == "optimal"
+    assert fields["error_model"] == "extended" and fields["cycles"] == 30
+    assert fields["resume"] == "run-commission.json" and not fields["skip_reference"]
+    from xyt_calibration.commission_cli import describe_commission
+    from xyt_interfaces.action import Commission
+
+    result = Commission.Result(
+        active_model="classical", ap_m=0.31e-6, rp_m=0.05e-6,
+        predicted_sigma_m=[0.1e-6] * 5, measured_sigma_m=[0.12e-6] * 5,
+        steps=["scale", "self"], step_status=["done", "done"], step_bench_s=[11.0, 30.5],
+        step_reports=["r/scale", "r/self"], bench_s=41.5, record_path="s/c.json",
+    )  # fmt: skip
+    text = "\n".join(describe_commission(result))
+    assert "self                done        30.5 bench s  r/self" in text
+    assert "total" in text and "41.5 bench s" in text
+    assert "the classical model is active, AP 0.310 µm, RP 0.050 µm" in text
+    assert "predicted 0.100, 0.100" in text and "Record: s/c.json" in text
+
+
 def test_error_budget_and_seed_reach_both_simulated_nodes(tmp_path, monkeypatch):
     from xyt_calibration.demo import DemoConfig
     from xyt_calibration.sim_graph import SimGraph
