@@ -7,6 +7,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -61,17 +62,17 @@ def commission_fields(args: argparse.Namespace) -> dict[str, Any]:
 
 
 class StepBars:
-    """One progress bar per step (``self_calib.ProgressBar``), each with its ETA."""
+    """One progress bar per step, each with its ETA; `bar(label, stream)` makes one
+    (``self_calib.ProgressBar``)."""
 
-    def __init__(self, stream: Any = None) -> None:
+    def __init__(self, bar: Callable[[str, Any], Any], stream: Any = None) -> None:
+        self.make_bar = bar
         self.stream = stream or sys.stderr
         self.bar: Any = None
         self.step = ""
 
     def update(self, fb: Any) -> None:
         """One Commission feedback."""
-        from xyt_calibration.self_calib import ProgressBar
-
         if fb.step != self.step:
             self.close()
             self.step = fb.step
@@ -79,7 +80,7 @@ class StepBars:
             if fb.status == "skipped":
                 self.stream.write(f"{label} done before (resumed)\n")
                 return
-            self.bar = ProgressBar(label, self.stream)
+            self.bar = self.make_bar(label, self.stream)
         if self.bar is None:
             return
         eta = f"ETA {fb.step_eta_s:.0f} s" if math.isfinite(fb.step_eta_s) else "ETA ?"

@@ -521,7 +521,7 @@ def run_commission_demo(
     from rclpy.signals import SignalHandlerOptions
 
     from xyt_calibration.commission_cli import StepBars
-    from xyt_calibration.self_calib import CalibrationClient, sim_params
+    from xyt_calibration.self_calib import CalibrationClient, ProgressBar, sim_params
     from xyt_calibration.sim_graph import SimGraph, graph_node
 
     workdir = config.workdir or Path(tempfile.mkdtemp(prefix="xyt-demo-"))
@@ -543,7 +543,7 @@ def run_commission_demo(
         observer = GraphObserver(node)
         truth = read_truth(node)
         client = CalibrationClient(node)
-        bars = StepBars() if progress else None
+        bars = StepBars(ProgressBar) if progress else None
 
         def feedback(fb: Any) -> None:
             if bars is not None:

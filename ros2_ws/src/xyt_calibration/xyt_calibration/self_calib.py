@@ -617,7 +617,7 @@ def run_goal(client: CalibrationClient, kind: str, goal: Any, timeout: float | N
     if kind == "commission":
         from xyt_calibration.commission_cli import StepBars
 
-        bar: Any = StepBars()
+        bar: Any = StepBars(ProgressBar)
         on_feedback: Callable[[Any], None] = bar.update
     else:
         bar = ProgressBar(ACTIONS[kind][0])
