@@ -329,7 +329,11 @@ def _calibrated(host: CommissionHost, sequence: str, request: Any, run: Any, s: 
         out = session.run(run, request)
     except ProcedureError:
         kept = session.partial
-        if kept is not None and kept.collected > 0:  # the next resume starts from these
+        # the next resume starts from these samples, unless the collection was complete (a
+        # failed identification: a resume would find nothing left to collect) and runs anew
+        if session.collected is not None:
+            rec.partial_dataset = ""
+        elif kept is not None and kept.collected > 0:  # (none opened: the earlier one stays)
             rec.partial_dataset = kept.dataset_path
         raise
     rec.bench_s = out.bench.bench_s
