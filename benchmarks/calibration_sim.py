@@ -53,7 +53,8 @@ classical model, the better one active) from a fresh graph, on the `ideal` and t
 `bench` error budget: per budget `bench_s` per step and `total_bench_s`, `wall_s`,
 `verdict` (`model`, `AP_um`, `RP_um`, `predicted_sigma_um` and `measured_sigma_um` per
 test point), each validation's `AP_um` / `RP_um` and whether it was compensated, and
-`targets.total_bench_s_le_300_on_bench`. `--no-commission` leaves it out.
+`targets.total_bench_s_le_300_on_bench`. `--no-commission` leaves it out, `--commission-only`
+runs it alone (the JSON line then holds `time_scale`, `quick`, `smoke` and `commission`).
 
 `--smoke` (the test suite's short mode, tests/test_benchmarks.py): every step on tiny
 sizes (8 poses, 40 measurements, 2 cycles, an 8-pose design; the commissioning with 8
@@ -175,7 +176,14 @@ def main(argv=None):
     )
     parser.add_argument("--workdir", type=Path, default=None)
     parser.add_argument("--no-commission", action="store_true", help="leave out `commission`")
+    parser.add_argument("--commission-only", action="store_true", help="only `commission`")
     args = parser.parse_args(argv)
+    if args.commission_only:
+        work = args.workdir or Path(tempfile.mkdtemp(prefix="xyt-bench-commission-"))
+        out = {"time_scale": args.time_scale, "quick": bool(args.quick), "smoke": bool(args.smoke),
+               "commission": commission_entry(args, work)}  # fmt: skip
+        print(json.dumps(out, allow_nan=True))
+        return 0 if all(out["commission"][b].get("ok") for b in ("ideal", "bench")) else 1
     config = DemoConfig(
         time_scale=args.time_scale,
         poses=24 if args.quick else 72,
