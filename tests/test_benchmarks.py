@@ -99,6 +99,7 @@ BENCHMARKS: dict[str, Row] = {
             "validation": dict,
             "self_no_prior": dict,
             "targets": dict,
+            "commission": dict,
         },
         seconds=90.0,
     ),

@@ -36,6 +36,7 @@ from xyt_core.records.text import MESSAGE_LIMIT, bounded
 from xyt_interfaces.action import (
     CalibrateScale,
     ClassicalCalibrate,
+    Commission,
     IdentifyDataset,
     MoveToolTip,
     Reanchor,
@@ -44,6 +45,7 @@ from xyt_interfaces.action import (
 )
 from xyt_interfaces.msg import Iso9283Point
 
+from xyt_calibration.calibration_commission import execute_commission, make_reference_client
 from xyt_calibration.calibration_context import CalibrationContext
 from xyt_calibration.calibration_io import RosRig
 from xyt_calibration.calibration_outputs import NS
@@ -66,6 +68,7 @@ class CalibrationActions:
     def __init__(self, ctx: CalibrationContext) -> None:
         self.ctx = ctx
         self._last_drift_check: float | None = None  # [s, node clock] see drift_check
+        self.reference_client = make_reference_client(ctx)  # Commission's reference step
 
     def serve(self) -> None:
         """The action servers, under ``/xyt_calibration``."""
@@ -77,6 +80,7 @@ class CalibrationActions:
             (Validate, "validate", self._execute_validate),
             (MoveToolTip, "move_tool_tip", self._execute_move_tool_tip),
             (Reanchor, "reanchor", self._execute_reanchor),
+            (Commission, "commission", self._execute_commission),
         ):
             SafeActionServer(
                 node,
@@ -207,23 +211,8 @@ class CalibrationActions:
         progress: Callable[[ProgressEvent], None],
     ) -> Any:
         """`procedure(request)` on a new session; a failure's partial result goes in `result`."""
-        rig = RosRig(
-            self.ctx.node, self.ctx.driver, self.ctx.inputs, self.ctx.p, goal_handle,
-            self.ctx.stopping,
-        )  # fmt: skip
-        session = CalibrationSession(
-            sequence,
-            rig,
-            self.ctx.state,
-            self.ctx.runner,
-            sessions_dir=self.ctx.roots.roots["sessions"],
-            reports_dir=self.ctx.roots.roots["reports"],
-            settings=SessionSettings.from_parameters(self.ctx.p),
-            limits=self.ctx.driver.limits,
-            recording=bag,
-            events=self.ctx.outputs,
-            progress=progress,
-        )
+        rig = self.new_rig(goal_handle)
+        session = self.new_session(sequence, rig, bag, progress)
         try:
             return session.run(procedure, request)
         except ProcedureError:
@@ -241,7 +230,38 @@ class CalibrationActions:
                     f"{rig.bench_span_s():.2f} bench s ({mode}); {rig.latency.text()}"
                 )
 
+    def new_rig(self, goal_handle: Any) -> RosRig:
+        """The rig of one goal: the node's driver and inputs, the goal's cancel, the node's stop."""
+        return RosRig(self.ctx.node, self.ctx.driver, self.ctx.inputs, self.ctx.p, goal_handle,
+                      self.ctx.stopping)  # fmt: skip
+
+    def new_session(
+        self,
+        sequence: str,
+        rig: RosRig,
+        bag: Any,
+        progress: Callable[[ProgressEvent], None],
+        settings: SessionSettings | None = None,
+    ) -> CalibrationSession:
+        """A session of one run on `rig` (settings: the node's parameters unless given)."""
+        return CalibrationSession(
+            sequence,
+            rig,
+            self.ctx.state,
+            self.ctx.runner,
+            sessions_dir=self.ctx.roots.roots["sessions"],
+            reports_dir=self.ctx.roots.roots["reports"],
+            settings=settings or SessionSettings.from_parameters(self.ctx.p),
+            limits=self.ctx.driver.limits,
+            recording=bag,
+            events=self.ctx.outputs,
+            progress=progress,
+        )
+
     # -- the actions: goal -> request, progress -> feedback, outcome -> result ------------------
+
+    def _execute_commission(self, goal_handle: Any, result: Any, bag: Any) -> Any:
+        return execute_commission(self, goal_handle, result, bag)
 
     def _execute_scale(self, goal_handle: Any, result: Any, bag: Any) -> Any:
         goal, feedback = goal_handle.request, CalibrateScale.Feedback()
@@ -480,10 +500,7 @@ class CalibrationActions:
             raise ProcedureError(f"target unreachable: {exc}") from exc
         feedback = MoveToolTip.Feedback(stage="move")
         goal_handle.publish_feedback(feedback)
-        rig = RosRig(
-            self.ctx.node, self.ctx.driver, self.ctx.inputs, self.ctx.p, goal_handle,
-            self.ctx.stopping,
-        )  # fmt: skip
+        rig = self.new_rig(goal_handle)
         joints = UnidirectionalRig(rig, self.ctx.p["approach_margin"]).move(x, y, goal.theta)
         result.x, result.y, result.theta = joints.x, joints.y, joints.theta
         result.u = result.v = result.error_m = math.nan
