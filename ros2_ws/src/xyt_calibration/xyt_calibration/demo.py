@@ -326,12 +326,16 @@ def run_demo(
     progress: bool = True,
     on_node: Callable[[Any], None] | None = None,
     on_step: Callable[[str], None] | None = None,
+    after: Callable[[Any, Any], None] | None = None,
 ) -> tuple[dict[str, StepOutcome], dict[str, float], Path, Path]:
     """Bring up the graph, run every step; returns (steps, truth, report path, workdir).
 
     on_node(node): called with the demo's (spun, sim-time) node before the first step,
     e.g. to subscribe to the simulator's ground truth (benchmarks/accuracy.py);
-    on_step(name): called before each step (e.g. to set a node parameter)."""
+    on_step(name): called before each step (e.g. to set a node parameter);
+    after(node, client): called after the last step with the node and its CalibrationClient
+    (its action clients discovered long before), before the graph stops: more work on the
+    same graph (benchmarks/accuracy.py's short mode runs its drift steps so)."""
     from rclpy.signals import SignalHandlerOptions
 
     from xyt_calibration.self_calib import (
@@ -416,8 +420,11 @@ def run_demo(
             )
             if not step.ok and name not in extra:
                 break
-        report = combined_report(workdir / "reports", truth, steps)
-        return steps, truth, report, workdir
+        if after is not None:
+            after(node, client)
+    # after the graph stopped: its four processes no longer compete with the plots' rendering
+    report = combined_report(workdir / "reports", truth, steps)
+    return steps, truth, report, workdir
 
 
 def summary_lines(
