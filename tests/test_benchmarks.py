@@ -10,6 +10,8 @@ stay manual.
 
 The module runs all short modes as processes, at most `PARALLEL` at a time, longest
 first, from the first test that needs one (`runs`); each test then waits for its own.
+The simulated graphs' short modes run at 4x real time (`--time-scale 4`, where a
+script's default is 1x: what they test is the code path, not the figures).
 """
 
 from __future__ import annotations
@@ -27,8 +29,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 BENCHMARKS_DIR = ROOT / "benchmarks"
-#: short modes run at the same time (the ROS ones spend most of their time waiting)
-PARALLEL = 3
+#: short modes run at the same time: two, on two cores. A simulated graph is four
+#: processes rendering and measuring frames on its simulated clock; on a loaded machine
+#: (load 20) calibration_sim's steps took as long in wall time at 4x as at 1x: a graph
+#: that cannot keep up counts its latencies in simulated seconds and renders frames for
+#: them, so a third graph beside two only slows all three
+PARALLEL = 2
 #: [s] longest one short mode may take on a loaded machine
 TIMEOUT = 600.0
 
@@ -88,7 +94,7 @@ BENCHMARKS: dict[str, Row] = {
         seconds=40.0,
     ),
     "calibration_sim": Row(
-        ("--smoke",),
+        ("--smoke", "--time-scale", "4"),
         {
             "time_scale": NUMBER,
             "frame_rate_hz": NUMBER,
@@ -146,7 +152,7 @@ BENCHMARKS: dict[str, Row] = {
         ros=False,
     ),
     "pose_latency": Row(
-        ("--quick",),
+        ("--quick", "--time-scale", "4"),
         {"sequential": dict, "pipelined": dict},
         seconds=60.0,
     ),
