@@ -46,8 +46,11 @@ dataset at the same Θ.
                                   [--drift-only]
 
 `--smoke` (the test suite's short mode, tests/test_benchmarks.py) runs every step of the
-protocol, the compensation and the drift graph on tiny sizes (`SMOKE`): its figures mean
-nothing; `--quick` is the short run whose figures are quoted.
+protocol, the compensation and the drift steps on tiny sizes (`SMOKE`): its figures mean
+nothing; `--quick` is the short run whose figures are quoted. It brings up one graph, not
+two: the drift steps run on the protocol's graph after its steps (its scale factor, which
+the protocol applied, is not calibrated again), and that graph has the drift graph's
+budget (ΔT = 0 until `warmup_now`, room cycle off).
 
 `"drift"` (`drift_figures`): a second graph on the same budget whose warm-up
 waits (ΔT = 0) until sim_stage's `warmup_now` is set after the calibration, then +1 K with
@@ -157,10 +160,46 @@ def drift_figures(args: argparse.Namespace) -> dict[str, float]:
     from xyt_calibration.self_calib import sim_params
     from xyt_calibration.sim_graph import SimGraph, graph_node
 
-    nan = math.nan
-    out = {"after_K": nan, "cold_AP_um": nan, "plain_AP_um": nan, "reanchored_AP_um": nan,
-           "reanchor_bench_s": nan, "reanchor_poses": 0}  # fmt: skip
+    out = _no_drift_figures()
     work = Path(tempfile.mkdtemp(prefix="xyt-bench-drift-"))
+    budget = drift_budget(args, work)
+    graph = SimGraph(time_scale=args.time_scale, params=sim_params(work), log_dir=work / "logs",
+                     error_budget=budget, budget_seed=args.budget_seed)  # fmt: skip
+    try:
+        with graph_node(graph, f"xyt_bench_drift_{os.getpid()}") as node:
+            _drift_steps(node, args, out, [])
+    except Exception as exc:  # noqa: BLE001 - the benchmark reports the other figures
+        print(f"drift: failed: {exc}")
+    return out
+
+
+def _no_drift_figures() -> dict[str, float]:
+    """`drift` before any of its steps ran (NaN figures: what a failed step leaves)."""
+    nan = math.nan
+    return {"after_K": nan, "cold_AP_um": nan, "plain_AP_um": nan, "reanchored_AP_um": nan,
+            "reanchor_bench_s": nan, "reanchor_poses": 0}  # fmt: skip
+
+
+class SharedDrift:
+    """--smoke: the drift steps on the protocol's graph (run_demo's `after`), which then has
+    the drift budget (`budget`), instead of a second graph of its own."""
+
+    def __init__(self, args: argparse.Namespace, work: Path) -> None:
+        self.args = args
+        self.budget = drift_budget(args, work)
+        self.out = _no_drift_figures()
+
+    def after(self, node: object, client: object) -> None:
+        try:
+            # the protocol's first step calibrated and applied this graph's scale
+            _drift_steps(node, self.args, self.out, [], client, scale=False)
+        except Exception as exc:  # noqa: BLE001 - the benchmark reports the other figures
+            print(f"drift: failed: {exc}")
+
+
+def drift_budget(args: argparse.Namespace, work: Path) -> Path:
+    """The drift graph's budget file in `work`: `--error-budget` with a 1 K warm-up that
+    waits for sim_stage's `warmup_now` (module docstring)."""
     budget = work / "warmup_after_calibration.yaml"
     base = (
         args.error_budget
@@ -172,19 +211,20 @@ def drift_figures(args: argparse.Namespace) -> dict[str, float]:
         f"base: {base}\nthermal:\n  warmup_k: 1.0\n  warmup_time_constant_s: {constant}\n"
         "  start_s: -1.0e6\n  room_amplitude_k: 0.0\n"
     )
-    graph = SimGraph(time_scale=args.time_scale, params=sim_params(work), log_dir=work / "logs",
-                     error_budget=budget, budget_seed=args.budget_seed)  # fmt: skip
-    temps: list[float] = []
-    try:
-        with graph_node(graph, f"xyt_bench_drift_{os.getpid()}") as node:
-            _drift_steps(node, args, out, temps)
-    except Exception as exc:  # noqa: BLE001 - the benchmark reports the other figures
-        print(f"drift: failed: {exc}")
-    return out
+    return budget
 
 
-def _drift_steps(node: object, args: argparse.Namespace, out: dict, temps: list[float]) -> None:
-    """drift_figures' steps on the running drift graph, `out` filled as they go."""
+def _drift_steps(
+    node: object,
+    args: argparse.Namespace,
+    out: dict,
+    temps: list[float],
+    client: object | None = None,
+    scale: bool = True,
+) -> None:
+    """drift_figures' steps on a running graph with the drift budget, `out` filled as they
+    go; `client`: a CalibrationClient of `node` already in use (a new one otherwise);
+    `scale` False: the graph's scale factor is calibrated and applied already."""
     import time
 
     from sensor_msgs.msg import Temperature
@@ -193,7 +233,7 @@ def _drift_steps(node: object, args: argparse.Namespace, out: dict, temps: list[
     nan = math.nan
     node.create_subscription(Temperature, "/xyt/sim/temperature",
                              lambda m: temps.append(m.temperature), 10)  # fmt: skip
-    client = CalibrationClient(node)
+    client = client if client is not None else CalibrationClient(node)
 
     def run(kind: str, **fields: object) -> object:
         status, result = client.run(kind, client.goal(kind, **fields), None, 3600.0)
@@ -202,7 +242,8 @@ def _drift_steps(node: object, args: argparse.Namespace, out: dict, temps: list[
         return result
 
     cycles = _cycles(args)
-    run("scale", repetitions=SMOKE["scale_repetitions"] if args.smoke else 5, apply=True)
+    if scale:
+        run("scale", repetitions=SMOKE["scale_repetitions"] if args.smoke else 5, apply=True)
     # the model a cell would re-anchor: the extended one (the plain one's own error,
     # 1.2 um cold on budget seed 2, would hide what the re-anchor restores)
     if not set_parameter(parameter_client(node, "calibration_node"), "error_model",
@@ -409,6 +450,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.smoke:
         poses, step_deg = SMOKE["poses"], SMOKE["theta_step_deg"]
         measurements = SMOKE["measurements"]
+    workdir = args.workdir or Path(tempfile.mkdtemp(prefix="xyt-bench-accuracy-"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    shared = SharedDrift(args, workdir) if args.smoke else None
     config = DemoConfig(
         time_scale=args.time_scale,
         poses=poses,
@@ -416,8 +460,8 @@ def main(argv: list[str] | None = None) -> int:
         measurements=measurements,
         cycles=cycles,
         scale_repetitions=SMOKE["scale_repetitions"] if args.smoke else 5,
-        workdir=args.workdir or Path(tempfile.mkdtemp(prefix="xyt-bench-accuracy-")),
-        error_budget=args.error_budget,
+        workdir=workdir,
+        error_budget=str(shared.budget) if shared is not None else args.error_budget,
         budget_seed=args.budget_seed,
         extra_steps=[
             ("classical-extended", "classical", {"measurements": _extended_measurements(args)}),
@@ -436,7 +480,12 @@ def main(argv: list[str] | None = None) -> int:
         switch.attach(node)
 
     steps, truth, report, workdir = run_demo(
-        config, say=print, progress=False, on_node=on_node, on_step=switch.before
+        config,
+        say=print,
+        progress=False,
+        on_node=on_node,
+        on_step=switch.before,
+        after=shared.after if shared is not None else None,
     )
     print("\n".join(switch.log))
     print("\n".join(summary_lines(steps, truth, config.time_scale)))
@@ -508,7 +557,7 @@ def main(argv: list[str] | None = None) -> int:
         calibrations=calibrations,
         thermal=thermal,
     )
-    out["drift"] = drift_figures(args)
+    out["drift"] = shared.out if shared is not None else drift_figures(args)
     # the contract's keys first, and the last line: the machine-readable result
     print(json.dumps(out, allow_nan=True))
     complete = len(steps) == 5 + len(config.extra_steps)
