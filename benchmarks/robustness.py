@@ -172,6 +172,8 @@ def _burst(work: Path, ros) -> tuple[dict, str]:
     finally:
         node.stop()
     return {"forward_kinematics": fk.as_dict(), "identify_dataset": goals.as_dict()}, verdict
+
+
 def _bag_links(work: Path) -> dict[str, bool]:
     """A session bag whose hidden `.x.mcap` links to an outside bag, listed in its
     metadata.yaml or found by the recovery scan: True where the outside bag was read."""
