@@ -36,3 +36,36 @@ def test_a_process_already_gone_fires_at_once(pid):
     fired = threading.Event()
     watch_parent(fired.set, {PARENT_ENV: str(pid)})
     assert fired.wait(10.0)
+
+
+#: a node built, then Ctrl-C before its spin starts (a test or a user stopping a node
+#: the moment it logs "active"): run_node's clean path, not a traceback and exit -2
+_CTRL_C_BEFORE_SPIN = """
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from xyt_common import node_runner
+
+added = SingleThreadedExecutor.add_node
+
+def add_node(self, node):
+    added(self, node)
+    raise KeyboardInterrupt
+
+SingleThreadedExecutor.add_node = add_node
+rc = node_runner.run_node("t", "t", lambda: Node("ctrl_c_before_spin"), ["t"],
+                          single_threaded=True, on_exit=lambda node: print("on_exit ran"))
+print("rc", rc)
+"""
+
+
+@pytest.mark.ros
+def test_ctrl_c_between_construction_and_spin_ends_cleanly():
+    proc = subprocess.run(
+        [sys.executable, "-c", _CTRL_C_BEFORE_SPIN],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["on_exit", "ran", "rc", "0"], proc.stdout + proc.stderr

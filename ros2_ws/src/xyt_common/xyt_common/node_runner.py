@@ -139,16 +139,24 @@ def run_node(
     rclpy.init(args=args)
     try:
         node = make_node()
+    except KeyboardInterrupt:  # Ctrl-C during start-up: nothing runs yet, a clean end
+        rclpy.try_shutdown()
+        return 0
     except Exception as exc:  # noqa: BLE001 - a refused start-up ends with its reason
         print(f"{prog}: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return EXIT_BAD_PARAMETERS
-    executor = (
-        SingleThreadedExecutor() if single_threaded else MultiThreadedExecutor(num_threads=threads)
-    )
-    executor.add_node(node)
-    watch_parent(_interrupt_self)
+    executor = None
+    # from here on a Ctrl-C anywhere (a node logs "ready" before the spin starts, and
+    # a test or a user may stop it at once) takes the clean path: on_exit, shutdown
     try:
+        executor = (
+            SingleThreadedExecutor()
+            if single_threaded
+            else MultiThreadedExecutor(num_threads=threads)
+        )
+        executor.add_node(node)
+        watch_parent(_interrupt_self)
         spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -157,7 +165,8 @@ def run_node(
             if on_exit is not None:
                 on_exit(node)
         finally:
-            executor.shutdown(timeout_sec=2.0)
+            if executor is not None:
+                executor.shutdown(timeout_sec=2.0)
             node.destroy_node()
             rclpy.try_shutdown()
     return 0
