@@ -66,7 +66,8 @@ runs it alone (the JSON line then holds `time_scale`, `quick`, `smoke` and `comm
 
 `--smoke` (the test suite's short mode, tests/test_benchmarks.py): every step on tiny
 sizes (8 poses, 40 measurements, 2 cycles, an 8-pose design; the commissioning with 8
-poses, a 10 bench s classical design and 2 cycles); its figures mean nothing.
+poses, a 10 bench s classical design and 2 cycles, on the bench budget only); its figures
+mean nothing.
 """
 
 from __future__ import annotations
@@ -192,7 +193,8 @@ def main(argv=None):
         out = {"time_scale": args.time_scale, "quick": bool(args.quick), "smoke": bool(args.smoke),
                "commission": commission_entry(args, work)}  # fmt: skip
         print(json.dumps(out, allow_nan=True))
-        return 0 if all(out["commission"][b].get("ok") for b in ("ideal", "bench")) else 1
+        budgets = COMMISSION_BUDGETS["smoke" if args.smoke else "quick" if args.quick else "full"]
+        return 0 if all(out["commission"][b].get("ok") for b in budgets) else 1
     config = DemoConfig(
         time_scale=args.time_scale,
         poses=24 if args.quick else 72,
@@ -363,13 +365,18 @@ COMMISSION_SIZES = {
 }  # fmt: skip
 
 
+#: the error budgets commissioned per size: --smoke only the bench budget (the same code
+#: path; a graph less in the suite's short mode)
+COMMISSION_BUDGETS = {"full": ("ideal", "bench"), "quick": ("ideal", "bench"), "smoke": ("bench",)}
+
+
 def commission_entry(args, workdir):
     """The `commission` entry: one commissioning from a fresh graph per error budget."""
     from xyt_calibration.demo import CommissionDemo, commission_lines, run_commission_demo
 
     size = "smoke" if args.smoke else "quick" if args.quick else "full"
     entry = {"sizes": size}
-    for budget in ("ideal", "bench"):
+    for budget in COMMISSION_BUDGETS[size]:
         config = DemoConfig(time_scale=args.time_scale, error_budget=budget,
                             workdir=Path(workdir) / f"commission-{budget}")  # fmt: skip
         try:
