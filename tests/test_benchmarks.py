@@ -8,8 +8,9 @@ drops or renames a key, fails here; a new script that is not registered fails
 timing- and machine-dependent, and the short modes are too small for them): full runs
 stay manual.
 
-The module runs all short modes as processes, at most `PARALLEL` at a time, longest
-first, from the first test that needs one (`runs`); each test then waits for its own.
+The module runs all short modes as processes, in two lanes (the graphs one at a time,
+the light ones beside them), longest first, from the first test that needs one
+(`runner`); each test then waits for its own.
 The simulated graphs' short modes run at 4x real time (`--time-scale 4`, where a
 script's default is 1x: what they test is the code path, not the figures).
 """
@@ -29,12 +30,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 BENCHMARKS_DIR = ROOT / "benchmarks"
-#: short modes run at the same time: two, on two cores. A simulated graph is four
-#: processes rendering and measuring frames on its simulated clock; on a loaded machine
-#: (load 20) calibration_sim's steps took as long in wall time at 4x as at 1x: a graph
-#: that cannot keep up counts its latencies in simulated seconds and renders frames for
-#: them, so a third graph beside two only slows all three
-PARALLEL = 2
+#: Two lanes: the graph lane runs the short modes that start a simulated graph or node
+#: processes one at a time, the light lane the others beside it. Two graphs at once on two
+#: cores only slow each other: calibration_sim's and accuracy's short modes took 137 s
+#: and 104 s alone, 335 s and 221 s side by side (a graph that cannot keep up counts its
+#: latencies in simulated seconds and renders frames for them: a higher time scale buys
+#: no wall time either, 8x took as long as 4x)
 #: [s] longest one short mode may take on a loaded machine
 TIMEOUT = 600.0
 
@@ -44,13 +45,14 @@ OPTIONAL_NUMBER = (int, float, type(None))
 
 @dataclass(frozen=True)
 class Row:
-    """A benchmark's short mode: arguments, keys → types, whether it starts ROS processes."""
+    """A benchmark's short mode: arguments and keys → types."""
 
     args: tuple[str, ...]
     keys: dict[str, type | tuple[type, ...]]
-    ros: bool = True
     #: [s] about how long it takes (idle, alone): the longest start first
     seconds: float = 10.0
+    #: starts a simulated graph or node processes (the graph lane), else the light lane
+    graph: bool = True
 
 
 BENCHMARKS: dict[str, Row] = {
@@ -68,7 +70,7 @@ BENCHMARKS: dict[str, Row] = {
             "steps": dict,
             "truth": dict,
         },
-        seconds=90.0,
+        seconds=104.0,
     ),
     "bags": Row(
         ("--quick",),
@@ -91,7 +93,7 @@ BENCHMARKS: dict[str, Row] = {
             "reidentify_measurements": int,
             "reidentify_error": dict,
         },
-        seconds=40.0,
+        seconds=23.0,
     ),
     "calibration_sim": Row(
         ("--smoke", "--time-scale", "4"),
@@ -107,7 +109,7 @@ BENCHMARKS: dict[str, Row] = {
             "targets": dict,
             "commission": dict,
         },
-        seconds=90.0,
+        seconds=137.0,
     ),
     "camera": Row(
         ("--quick",),
@@ -118,12 +120,13 @@ BENCHMARKS: dict[str, Row] = {
             "reconnect_s": NUMBER,
             "self_bench_s": dict,
         },
-        seconds=20.0,
+        seconds=4.0,
+        graph=False,
     ),
     "design": Row(
         ("--quick",),
         {"quick": bool, "self": dict, "classical": dict, "targets": dict},
-        ros=False,
+        graph=False,
     ),
     "driver": Row(
         ("--quick",),
@@ -141,22 +144,22 @@ BENCHMARKS: dict[str, Row] = {
             "faults": dict,
             "node_alive": bool,
         },
-        seconds=40.0,
+        seconds=12.0,
     ),
     "extended_model": Row(
         ("--quick",),
         {"budget": str, "seeds": dict, "quick": bool, "targets_met": dict},
-        ros=False,
+        graph=False,
     ),
     "identification": Row(
         ("--quick",),
         {"self": dict, "classical": dict},
-        ros=False,
+        graph=False,
     ),
     "pose_latency": Row(
         ("--quick", "--time-scale", "4"),
         {"sequential": dict, "pipelined": dict},
-        seconds=60.0,
+        seconds=23.0,
     ),
     "robustness": Row(
         ("--quick",),
@@ -177,12 +180,12 @@ BENCHMARKS: dict[str, Row] = {
             "race_tries": int,
             "yaml_bomb_s": NUMBER,
         },
-        seconds=90.0,
+        seconds=58.0,
     ),
     "self_compensation": Row(
         ("--quick",),
         {"full": bool, "quick": bool, "results": dict},
-        ros=False,
+        graph=False,
     ),
     "vision": Row(
         ("--quick",),
@@ -196,7 +199,8 @@ BENCHMARKS: dict[str, Row] = {
             "render_fps": NUMBER,
             "frames": int,
         },
-        seconds=15.0,
+        seconds=7.0,
+        graph=False,
     ),
 }
 
@@ -225,26 +229,24 @@ class Run:
 
 
 class Runner:
-    """Runs the selected short modes, `PARALLEL` at a time, longest first."""
+    """Runs the selected short modes in two lanes (graph, light), longest first in each."""
 
     def __init__(self, names: list[str]) -> None:
         self.runs = {n: Run(n) for n in names}
         order = sorted(names, key=lambda n: -BENCHMARKS[n].seconds)
-        self._queue = list(order)
-        self._lock = threading.Lock()
+        lanes = [
+            [n for n in order if BENCHMARKS[n].graph],
+            [n for n in order if not BENCHMARKS[n].graph],
+        ]
         self._threads = [
-            threading.Thread(target=self._work, daemon=True)
-            for _ in range(min(PARALLEL, len(order)))
+            threading.Thread(target=self._work, args=(lane,), daemon=True) for lane in lanes if lane
         ]
         for t in self._threads:
             t.start()
 
-    def _work(self) -> None:
-        while True:
-            with self._lock:
-                if not self._queue:
-                    return
-                run = self.runs[self._queue.pop(0)]
+    def _work(self, lane: list[str]) -> None:
+        for name in lane:
+            run = self.runs[name]
             script = BENCHMARKS_DIR / f"{run.name}.py"
             start = time.monotonic()
             try:
@@ -259,10 +261,13 @@ class Runner:
                 )
                 run.returncode, run.stdout, run.stderr = proc.returncode, proc.stdout, proc.stderr
             except subprocess.TimeoutExpired as exc:
-                run.stdout = exc.stdout or "" if isinstance(exc.stdout, str) else ""
+                run.stdout = exc.stdout if isinstance(exc.stdout, str) else ""
                 run.stderr = f"timed out after {TIMEOUT:.0f} s"
-            run.seconds = time.monotonic() - start
-            run.done.set()
+            except Exception as exc:  # noqa: BLE001 - a worker that dies must not hang its test
+                run.returncode, run.stderr = -1, f"the runner failed: {exc!r}"
+            finally:
+                run.seconds = time.monotonic() - start
+                run.done.set()
 
     def result(self, name: str) -> Run:
         run = self.runs[name]
@@ -292,8 +297,10 @@ def test_every_benchmark_is_registered():
 
 def _params() -> list:
     return [
-        pytest.param(name, marks=[pytest.mark.ros] if row.ros else [], id=name)
-        for name, row in sorted(BENCHMARKS.items())
+        # every short mode is a process (the ROS-free ones too), started by the module's
+        # runner while other tests of the module run: all carry the `ros` marker
+        pytest.param(name, marks=[pytest.mark.ros], id=name)
+        for name in sorted(BENCHMARKS)
     ]
 
 
