@@ -14,7 +14,7 @@ from xyt_core.records.calibration import (
     write_calibration,
 )
 from xyt_core.records.calibration_checks import CalibrationError
-from xyt_core.records.text import MESSAGE_LIMIT, bounded
+from xyt_core.records.text import MESSAGE_LIMIT, PATH_LIMIT, bounded, bounded_path
 
 
 def self_cal(**changes) -> Calibration:
@@ -209,6 +209,16 @@ def test_bounded_cuts_and_flattens():
     assert bounded(12345, limit=4) == "1..."
     with pytest.raises(ValueError):
         bounded("abc", limit=2)
+
+
+def test_bounded_path_keeps_a_real_path_whole_and_a_long_ones_end():
+    real = "/home/operator/xyt_data/sessions/2026-12-25T13-00-00_commission/calibration.yaml"
+    worker = "/tmp/pytest-of-root/pytest-1/popen-gw0/test_export_urdf_cli_help_and_0/missing.yaml"
+    assert bounded_path(real) == real and bounded_path(worker) == worker
+    deep = "/d" * 200 + "/calibration.yaml"
+    shown = bounded_path(deep)
+    assert len(shown) == PATH_LIMIT and shown.startswith("...")
+    assert shown.endswith("/d/calibration.yaml")
 
 
 def test_valid_round_trip_is_unchanged(tmp_path):

@@ -10,10 +10,14 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["ELLIPSIS", "MESSAGE_LIMIT", "bounded", "bounded_path"]
+__all__ = ["ELLIPSIS", "MESSAGE_LIMIT", "PATH_LIMIT", "bounded", "bounded_path"]
 
 #: Longest error message (characters) the readers of xyt_core produce.
 MESSAGE_LIMIT = 200
+#: Longest path (characters) a message shows whole: a session folder's file under a home
+#: directory, or pytest's per-worker temporary folder, fits (80 cut those); a longer one
+#: keeps its end, and its message still fits in MESSAGE_LIMIT.
+PATH_LIMIT = 120
 #: What marks a cut by default.
 ELLIPSIS = "..."
 
@@ -34,7 +38,7 @@ def bounded(text: object, limit: int = MESSAGE_LIMIT, *, mark: str = ELLIPSIS) -
     return s[: limit - len(mark)] + mark
 
 
-def bounded_path(path: str | os.PathLike[str], limit: int = 80) -> str:
+def bounded_path(path: str | os.PathLike[str], limit: int = PATH_LIMIT) -> str:
     """A path for a message: one line, at most `limit` characters, keeping its end."""
     text = bounded(os.fspath(path), 4 * limit)
     if len(text) <= limit:
