@@ -23,3 +23,18 @@ def pytest_configure(config: pytest.Config) -> None:
     """Load xyt_testing's plugin when the workspace is not installed to register it."""
     if not config.pluginmanager.has_plugin("xyt_testing"):
         config.pluginmanager.import_plugin("xyt_testing.pytest_plugin")
+
+
+#: modules that start first: the benchmarks' short modes are the suite's longest module
+#: (its runner starts them all at its first test); run in parallel (pytest-xdist,
+#: `--dist loadfile`) it then shares the cores with the many short modules, not the tail
+FIRST = ("tests/test_benchmarks.py",)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Put the FIRST modules' tests at the front of the run, in their own order."""
+
+    def first(item: pytest.Item) -> bool:
+        return item.nodeid.split("::", 1)[0] in FIRST
+
+    items[:] = [i for i in items if first(i)] + [i for i in items if not first(i)]

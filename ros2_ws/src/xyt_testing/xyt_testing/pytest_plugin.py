@@ -18,6 +18,7 @@ test swallowed the guard's exception.
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 from collections.abc import Iterator
@@ -204,6 +205,11 @@ def pytest_configure(config: pytest.Config) -> None:
         f"{ROS_MARKER}: starts a process or ROS (nodes, executables, tools, rclpy); "
         f'`-m "not {ROS_MARKER}"` runs the tests that need neither',
     )
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        # a pytest-xdist worker inherits its controller's claim: each worker claims a
+        # domain of its own, so that two workers' graphs never answer each other's goals
+        os.environ.pop("XYT_DOMAIN_CLAIMED_BY", None)
+        os.environ.pop("ROS_DOMAIN_ID", None)
     claim_domain_id()
     _GUARD = ProcessGuard.install()
 
