@@ -212,8 +212,9 @@ def test_bounded_cuts_and_flattens():
 
 
 def test_bounded_path_keeps_a_real_path_whole_and_a_long_ones_end():
-    real = "/home/operator/xyt_data/sessions/2026-12-25T13-00-00_commission/calibration.yaml"
-    worker = "/tmp/pytest-of-root/pytest-1/popen-gw0/test_export_urdf_cli_help_and_0/missing.yaml"
+    # a session file under a home folder; pytest-xdist's worker temporary folder (80 cut it)
+    real = "/srv/operator/xyt_data/sessions/2026-12-25T13-00-00_commission/calibration.yaml"
+    worker = "/var/pytest-of-root/pytest-1/popen-gw0/test_export_urdf_cli_help_and_0/missing.yaml"
     assert bounded_path(real) == real and bounded_path(worker) == worker
     deep = "/d" * 200 + "/calibration.yaml"
     shown = bounded_path(deep)
