@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 from xyt_testing.hostile_files import (
+    RACE_MAX_FACTOR,
     bomb_calibration,
     link_escapes,
     race_escapes,
@@ -20,7 +21,7 @@ def test_no_link_out_of_the_roots_is_followed(tmp_path):
 @pytest.mark.parametrize("kind", ["calibration", "dataset", "folder"])
 def test_a_file_swapped_for_a_link_out_while_loaded_is_never_served(tmp_path, kind):
     tally = race_escapes(tmp_path, tries=500, kind=kind)
-    assert tally.tries == 500 and tally.escapes == 0, tally
+    assert 500 <= tally.tries <= 500 * RACE_MAX_FACTOR and tally.escapes == 0, tally
     # the race was real: the file was swapped many times, and loads got both answers
     assert tally.swaps >= 50 and tally.refused > 0 and tally.inside > 0, tally
 

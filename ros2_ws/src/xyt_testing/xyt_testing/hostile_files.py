@@ -18,6 +18,7 @@ written to: the answer must be 0.
 from __future__ import annotations
 
 import os
+import random
 import sys
 import threading
 import time
@@ -39,6 +40,8 @@ from xyt_core.records.store import CalibrationStore
 __all__ = [
     "INSIDE_LENGTH",
     "OUTSIDE_LENGTH",
+    "RACE_DWELL",
+    "RACE_MAX_FACTOR",
     "RaceTally",
     "bomb_calibration",
     "calibration_text",
@@ -101,6 +104,18 @@ def link_escapes(work: Path) -> dict[str, bool]:
     return out
 
 
+#: [s] longest random wait in the regular state between two swaps while the swapper
+#: settles (`race_escapes`): a folder swapped back to back (four calls, the real folder in
+#: place for one) refused all 500 loads on a loaded machine, so the race showed one
+#: answer. A file's swap (two calls) starts without it: a wait there starved the swapper
+#: of the interpreter (53 swaps in 500 dataset loads)
+RACE_DWELL = 0.002
+#: `race_escapes` goes on past its tries, up to this many times them, until the race has
+#: given both answers (a load refused mid-swap and one served the inside file): how many
+#: loads that takes depends on the machine's load, not on the code under test
+RACE_MAX_FACTOR = 5
+
+
 @dataclass
 class RaceTally:
     """Loads during the swap race: served the outside file, refused, served the inside one."""
@@ -113,8 +128,10 @@ class RaceTally:
 
 
 def _swapper(folder: Path, name: str, regular: Path, outside: Path, stop: threading.Event,
-             tally: RaceTally, directory: bool, pause: float = 0.0) -> None:  # fmt: skip
-    """Swap folder/name between `regular` (a file or, `directory`, a folder) and a link out."""
+             tally: RaceTally, directory: bool, pause: float = 0.0,
+             settle: threading.Event | None = None) -> None:  # fmt: skip
+    """Swap folder/name between `regular` (a file or, `directory`, a folder) and a link out;
+    `pause` [s] after each swap, or (without) up to RACE_DWELL at random while `settle`."""
     target = folder / name
     link, fresh = folder / f".{name}.link", folder / f".{name}.regular"
     while not stop.is_set():
@@ -131,6 +148,10 @@ def _swapper(folder: Path, name: str, regular: Path, outside: Path, stop: thread
         tally.swaps += 1
         if pause:
             time.sleep(pause)  # leave the interpreter to the other threads (a ROS executor)
+        elif settle is not None and settle.is_set():
+            # the regular state for a random while: a slow load (a loaded machine) still
+            # completes inside now and then, so the race gives both answers
+            time.sleep(random.uniform(0.0, RACE_DWELL))
 
 
 @contextmanager
@@ -185,15 +206,23 @@ def race_escapes(work: Path, tries: int = 500, kind: str = "calibration") -> Rac
         name, secret, directory = "race.yaml", outside / "secret.yaml", False
     if not directory:
         os.link(master, store / name)
-    stop = threading.Event()
+    stop, settle = threading.Event(), threading.Event()
+    if directory:
+        settle.set()
     interval = sys.getswitchinterval()
     sys.setswitchinterval(1e-6)  # switch threads often: the swap lands between any two calls
     thread = threading.Thread(
-        target=_swapper, args=(store, name, master, secret, stop, tally, directory), daemon=True
+        target=_swapper,
+        args=(store, name, master, secret, stop, tally, directory, 0.0, settle),
+        daemon=True,
     )
     thread.start()
     try:
-        for _ in range(tries):
+        while tally.tries < tries or (
+            not (tally.refused and tally.inside) and tally.tries < RACE_MAX_FACTOR * tries
+        ):
+            if tally.tries >= tries:  # one answer so far: settle if every load met a swap
+                (settle.set if not tally.inside else settle.clear)()
             tally.tries += 1
             try:
                 if kind == "dataset":
