@@ -99,8 +99,9 @@ class Outputs(SessionEvents):
     def publish_drift_history(self) -> None:
         """Every re-anchor of the active calibration's drift model on /xyt_calibration/drift."""
         cal, _ = self.state.snapshot()
-        if cal is not None and cal.drift_model:
-            for obs in self.state.drift_model(cal).observations:
+        model = cal.drift() if cal is not None else None
+        if model is not None:
+            for obs in model.observations:
                 self.publish_drift(obs)
 
     def publish_drift(self, obs: Any, result: Any = None) -> None:

@@ -61,11 +61,12 @@ def calibration_fields(cal: Calibration | None, drift: Any = None) -> dict[str, 
         "identifiability": cal.identifiability,
         "dataset_path": cal.dataset_path,
     }
-    if cal.drift_model:
+    model = cal.drift()
+    if model is not None:
         from xyt_core.protocol.drift import DRIFT_COMPONENTS
 
         fields["drift_components"] = list(DRIFT_COMPONENTS)
-        fields["drift_observations"] = len(cal.drift_model.get("observations") or [])
+        fields["drift_observations"] = len(model.observations)
         if drift is not None:
             fields["drift_offset"] = [float(v) for v in drift[0]]
             fields["drift_covariance"] = [float(v) for row in drift[1] for v in row]
@@ -91,7 +92,7 @@ def extended_terms(cal: Calibration) -> tuple[str, list[str], list[float], list[
     """(model_version, term_names, term_values, term_std_dev) of the extended model, empty for
     a plain calibration: the joint fit's base ("base.gamma", ...), the normalisation
     ("reference.x_ref", ..., σ 0) and each kept term's coefficients ("lens_k1.k1", ...)."""
-    model = cal.extended() if cal.extended_model is not None else None
+    model = cal.extended()
     if model is None:
         return "", [], [], []
     std = dict(zip(model.names, model.std_dev, strict=True))

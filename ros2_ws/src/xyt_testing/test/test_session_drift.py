@@ -243,12 +243,12 @@ def test_the_applied_drift_estimate_moves_an_extended_model_and_widens_the_predi
     assert state.compensated_with_covariance() == (state.active, None)
 
 
-def test_the_drift_estimate_is_cached_per_calibration_and_refitted_when_its_history_changes(
+def test_the_drift_estimate_is_cached_per_calibration_and_refitted_for_a_new_one(
     tmp_path, monkeypatch
 ):
     """drift_estimate parses and fits the active calibration's drift model once (not per
     FK/IK/MoveToolTip call): the same numbers as a fresh DriftModel.predict, refitted after
-    a re-anchor (a new calibration), another calibration, or a history changed in place."""
+    a re-anchor (a new calibration) or another calibration, never by a copy's change."""
     fits = []
     real_fit = DriftModel.fit
 
@@ -285,13 +285,20 @@ def test_the_drift_estimate_is_cached_per_calibration_and_refitted_when_its_hist
     np.testing.assert_array_equal(got[0], expected(model, conditions.t, conditions.temperature)[0])
     assert len(fits) == 2
 
-    # the history changed in place (same objects): refitted too
-    obs = DriftObservation(8500.0, (0.9e-6, 0.4e-6, 2.5, -1.4), cov, T_REF + 4.0)
-    model.add(obs)
-    state.active.drift_model["observations"].append(obs.to_dict())
+    # the record's typed drift model is a copy: adding to it changes neither the record,
+    # nor its estimate, nor the file it writes (a change is a new record: with_updates)
+    before = state.drift_estimate()
+    copy = state.active.drift()
+    copy.add(DriftObservation(8500.0, (0.9e-6, 0.4e-6, 2.5, -1.4), cov, T_REF + 4.0))
+    assert len(state.active.drift().observations) == 3 == len(copy.observations) - 1
+    assert len(state.active.to_dict()["drift_model"]["observations"]) == 3
+    np.testing.assert_array_equal(state.drift_estimate()[0], before[0])
+    assert len(fits) == 2
+    state.activate(state.active.with_updates(drift_model=copy.to_dict()))
     got = state.drift_estimate()
-    np.testing.assert_array_equal(got[0], expected(model, conditions.t, conditions.temperature)[0])
+    np.testing.assert_array_equal(got[0], expected(copy, conditions.t, conditions.temperature)[0])
     assert len(fits) == 3
+    model = copy
 
     # another calibration without a drift history: no estimate; back to one with: refitted
     state.activate(_truth_calibration())

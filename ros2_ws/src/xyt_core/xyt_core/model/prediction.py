@@ -131,7 +131,7 @@ def predict_tool_tip(
     """
     kin = KinematicParameters(cal.gamma, cal.length, cal.tau)
     cam = CameraParameters(cal.scale, cal.zeta, cal.u0, cal.v0) if cal.has_image else None
-    ext = cal.extended() if cal.extended_model is not None else None
+    ext = cal.extended()
     nan2 = np.full(2, math.nan)
     if ext is not None:
         p = ext.tool_tip(x, y, theta)[0]
@@ -173,7 +173,7 @@ def predict_joints(
 
     Through the extended model when the calibration has one; UnreachableError says why not.
     """
-    ext = cal.extended() if cal.extended_model is not None else None
+    ext = cal.extended()
     kin = KinematicParameters(cal.gamma, cal.length, cal.tau)
     if frame == "robot":
         if ext is not None:

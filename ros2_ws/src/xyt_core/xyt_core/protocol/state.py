@@ -189,7 +189,7 @@ class CalibrationState:
         self.busy: str | None = None  # the sequence running, if any
         self._busy_lock = threading.Lock()
         #: (calibration, drift history key, its fitted drift model): `_drift_fit`
-        self._drift_cache: tuple[Calibration, tuple[Any, ...], DriftFit | None] | None = None
+        self._drift_cache: tuple[Calibration, DriftFit | None] | None = None
 
     def load(self) -> Calibration | None:
         """Make the store's calibration active (CalibrationFileError if it is not physical,
@@ -250,8 +250,9 @@ class CalibrationState:
         with self.lock:
             cal = cal if cal is not None else self.active
             t_ref, temp_ref = self.active_since
-        if cal is not None and cal.drift_model:
-            return DriftModel.from_dict(cal.drift_model)
+        model = cal.drift() if cal is not None else None
+        if model is not None:
+            return model
         sigma = _calibration_sigma(cal)
         return DriftModel(t_ref if math.isfinite(t_ref) else 0.0, temp_ref, sigma)
 
@@ -263,9 +264,7 @@ class CalibrationState:
         model needs a temperature that is unknown."""
         with self.lock:
             cal = self.active
-        if cal is None or not cal.drift_model:
-            return None
-        fit = self._drift_fit(cal)
+        fit = self._drift_fit(cal) if cal is not None else None
         if fit is None or not fit.observations:
             return None
         now_t, now_temp = self.now()
@@ -277,24 +276,20 @@ class CalibrationState:
             return None
 
     def _drift_fit(self, cal: Calibration) -> DriftFit | None:
-        """`cal`'s drift model fitted (None: malformed), cached on the calibration object,
-        its drift_model dict and the history's length and last time: a new calibration, a
-        re-anchor (a new calibration object) or a history changed in place refits it."""
-        doc = cal.drift_model
-        history = doc.get("observations") if isinstance(doc, dict) else None
-        ok = isinstance(history, list) and history and isinstance(history[-1], dict)
-        key = (id(doc), len(history) if isinstance(history, list) else -1,
-               repr(history[-1].get("t_s")) if ok else None)  # fmt: skip
+        """`cal`'s drift model fitted (None: it cannot be fitted), cached on the calibration
+        object: the record and its typed drift model are immutable, so a new calibration or
+        a re-anchor (a new calibration object) refits it, and nothing else can."""
         with self.lock:
             cached = self._drift_cache
-            if cached is not None and cached[0] is cal and cached[1] == key:
-                return cached[2]
+            if cached is not None and cached[0] is cal:
+                return cached[1]
+        model = cal.drift()
         try:
-            fit: DriftFit | None = DriftModel.from_dict(doc).fit()
+            fit: DriftFit | None = model.fit() if model is not None else None
         except DriftError:
             fit = None
         with self.lock:
-            self._drift_cache = (cal, key, fit)  # holds cal: its id is not reused meanwhile
+            self._drift_cache = (cal, fit)  # holds cal: its id is not reused meanwhile
         return fit
 
     def compensated(self, cal: Calibration | None = None) -> tuple[Calibration | None, bool]:
@@ -327,10 +322,10 @@ class CalibrationState:
             return cal, None
         values = apply_offset(cal.parameters, estimate[0])
         changes: dict[str, Any] = {k: values[k] for k in ("length", "tau", "u0", "v0")}
-        if cal.extended_model is not None:
+        model = cal.extended()
+        if model is not None:
             from xyt_core.identification.extended_basis import BASE_NAMES
 
-            model = cal.extended()
             base = dict(zip(BASE_NAMES, model.base, strict=True))
             moved = apply_offset({**base, "scale": model.scale}, estimate[0])
             changes["extended_model"] = model.with_base(

@@ -56,6 +56,7 @@ from xyt_core.records.yaml_files import YamlFileError, load_yaml
 
 if TYPE_CHECKING:
     from xyt_core.identification.extended_model import ExtendedModel
+    from xyt_core.protocol.drift import DriftModel
 
 __all__ = [
     "FORMAT",
@@ -109,12 +110,17 @@ class Calibration:
     #: Optional sections, absent in a plain calibration: the extended error
     #: model (``extended_model.ExtendedModel.to_dict``) and the drift history and model
     #: (``drift.DriftModel.to_dict``). A client that ignores them gets the plain model.
+    #: Their YAML form, as the record was made: use the typed views `extended()` and
+    #: `drift()`, and `with_updates` to change one (the record is immutable; a dict
+    #: changed in place changes neither view nor the file written).
     extended_model: dict[str, Any] | None = None
     drift_model: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
-        # the extended model parsed once, when the record is made (the dict is its YAML)
-        object.__setattr__(self, "_extended", validate(self))
+        # both sections parsed once, when the record is made (each dict is its YAML)
+        extended, drift = validate(self)
+        object.__setattr__(self, "_extended", extended)
+        object.__setattr__(self, "_drift", drift)
 
     # -- views --------------------------------------------------------------------------
 
@@ -139,6 +145,13 @@ class Calibration:
         """The extended error model (``extended_model.ExtendedModel``), or None (plain):
         parsed once when the record was made (an ExtendedModel is immutable)."""
         return self.__dict__["_extended"]
+
+    def drift(self) -> DriftModel | None:
+        """The drift history and model (``drift.DriftModel``), or None (no re-anchor yet):
+        parsed once when the record was made. A copy each call: a DriftModel takes
+        observations (``add``), and adding to it never changes this record."""
+        model = self.__dict__["_drift"]
+        return None if model is None else replace(model, observations=list(model.observations))
 
     def sigma(self, name: str) -> float:
         """Standard deviation of one identified parameter (NaN when not identified)."""
@@ -230,8 +243,8 @@ class Calibration:
             "identifiability": self.identifiability,
             "dataset_path": self.dataset_path,
             "extra": _plain(self.extra),
-            **({"extended_model": _plain(self.extended_model)} if self.extended_model else {}),
-            **({"drift_model": _plain(self.drift_model)} if self.drift_model else {}),
+            **_section("extended_model", self.extended()),
+            **_section("drift_model", self.__dict__["_drift"]),
         }
 
     @classmethod
@@ -345,6 +358,11 @@ class Calibration:
 
 def _num(value: Any) -> float:
     return float(value)
+
+
+def _section(key: str, model: Any) -> dict[str, Any]:
+    """An optional section of the YAML document, written from its typed view."""
+    return {} if model is None else {key: _plain(model.to_dict())}
 
 
 def _plain(value: Any) -> Any:

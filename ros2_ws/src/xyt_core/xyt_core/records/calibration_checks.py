@@ -17,6 +17,7 @@ from xyt_core.records.text import bounded
 
 if TYPE_CHECKING:
     from xyt_core.identification.extended_model import ExtendedModel
+    from xyt_core.protocol.drift import DriftModel
 
 __all__ = [
     "ANGLE_INTERVALS",
@@ -81,11 +82,11 @@ def _wrap(value: float, lo: float, hi: float) -> float:
     return lo if wrapped >= hi else wrapped
 
 
-def validate(cal: Any) -> ExtendedModel | None:
+def validate(cal: Any) -> tuple[ExtendedModel | None, DriftModel | None]:
     """Check (and wrap the angles of) a Calibration; CalibrationError names the field.
 
-    Returns its extended model parsed (None: a plain calibration), which the record keeps
-    as its typed view (`Calibration.extended`)."""
+    Returns its extended and drift models parsed (None: the section is absent), which the
+    record keeps as its typed views (`Calibration.extended`, `Calibration.drift`)."""
     put = object.__setattr__  # the dataclass is frozen
     if not isinstance(cal.method, str) or cal.method not in METHODS:
         raise CalibrationError(f"method must be one of {METHODS}")
@@ -141,7 +142,7 @@ def validate(cal: Any) -> ExtendedModel | None:
     return _check_sections(cal, put)
 
 
-def _check_sections(cal: Any, put: Any) -> ExtendedModel | None:
+def _check_sections(cal: Any, put: Any) -> tuple[ExtendedModel | None, DriftModel | None]:
     """The optional extended_model / drift_model sections parse (their own checks).
 
     Each is bounded like ``extra`` and then kept as its model writes it: a key the
@@ -151,7 +152,7 @@ def _check_sections(cal: Any, put: Any) -> ExtendedModel | None:
     from xyt_core.identification.extended_model import ExtendedModel
     from xyt_core.protocol.drift import DriftError, DriftModel
 
-    extended = None
+    extended = drift = None
     if cal.extended_model is not None:
         if cal.method != "classical":
             raise CalibrationError("extended_model needs a classical calibration (image terms)")
@@ -168,7 +169,7 @@ def _check_sections(cal: Any, put: Any) -> ExtendedModel | None:
         except DriftError as exc:
             raise CalibrationError(bounded(f"drift_model: {exc}")) from None
         put(cal, "drift_model", drift.to_dict())
-    return extended
+    return extended, drift
 
 
 def _checked_covariance(
