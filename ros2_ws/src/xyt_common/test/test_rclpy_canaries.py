@@ -249,18 +249,22 @@ def test_spin_once_raises_invalid_handle_for_an_event_handler_destroyed_while_wa
 
 
 def expire_in_the_window(
-    context: Context, server_class: type, settled: Any = None
-) -> tuple[list, Any, Any]:
+    context: Context, server_class: type, settled: Any = None, *, stamp_s: int = 1,
+    ask_again: bool = False,
+) -> tuple[list, Any, Any]:  # fmt: skip
     """A goal that rcl expires between its execute callback ending and its result being set.
 
     The expiry is forced there in-process: the execute callback, after aborting the goal,
     runs the server's expiry coroutine for it, as the executor's expire task on another
-    thread would. A result request is registered first. Returns (exceptions the spin
-    raised, the result future, the server) once the spin failed or the result came, and
-    `settled(server)` holds (when given; the spin goes on meanwhile).
+    thread would, for the goal stamped `stamp_s` (0: accepted before the node's clock
+    ran). A result request is registered first. Returns (exceptions the spin raised, the
+    result future, the server) once the spin failed or the result came, and
+    `settled(server)` holds (when given; the spin goes on meanwhile). With `ask_again`,
+    the result future is that of a second request, sent once the first was answered.
     """
     pytest.importorskip("xyt_interfaces")
     from action_msgs.msg import GoalInfo
+    from builtin_interfaces.msg import Time
     from rclpy.executors import MultiThreadedExecutor
     from xyt_common.rclpy_fixes import SafeActionClient
     from xyt_interfaces.action import Reference
@@ -271,7 +275,8 @@ def expire_in_the_window(
     def execute(goal_handle: Any) -> Any:
         assert release.wait(TIMEOUT), "the result request never reached the server"
         goal_handle.abort()
-        expiry = holder["server"]._execute_expire_goals([GoalInfo(goal_id=goal_handle.goal_id)])
+        info = GoalInfo(goal_id=goal_handle.goal_id, stamp=Time(sec=stamp_s))
+        expiry = holder["server"]._execute_expire_goals([info])
         try:
             expiry.send(None)
         except StopIteration:
@@ -322,6 +327,11 @@ def expire_in_the_window(
         for _ in range(int(TIMEOUT / 0.1) if settled is not None else 0):
             if failed.is_set() or settled(server) or deadline.wait(0.1):
                 break
+        if ask_again and came.is_set():
+            result = sent.result().get_result_async()
+            again = threading.Event()
+            result.add_done_callback(lambda _: again.set())
+            again.wait(TIMEOUT)
         return errors, result, server
     finally:
         stop.set()

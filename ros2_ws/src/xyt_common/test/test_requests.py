@@ -190,6 +190,31 @@ def test_safe_action_server_answers_a_goal_expired_before_its_result_is_set():
     assert not server._result_futures and not server._goal_handles  # forgotten after all
 
 
+def test_safe_action_server_keeps_a_goal_accepted_before_its_clock_ran():
+    """A goal stamped 0 (use_sim_time before the first /clock) is hours old to rcl and
+    expires as it ends: SafeActionServer keeps it, so a result request that comes after
+    the expiry is answered with the result, not STATUS_UNKNOWN and an empty one (a
+    clean-clone run's warm-up of a refused classical goal got that)."""
+    import rclpy
+    from action_msgs.msg import GoalStatus
+    from rclpy.context import Context
+    from test_rclpy_canaries import expire_in_the_window
+    from xyt_common.rclpy_fixes import SafeActionServer
+
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        errors, result, server = expire_in_the_window(
+            context, SafeActionServer, stamp_s=0, ask_again=True
+        )
+    finally:
+        rclpy.try_shutdown(context=context)
+    assert not errors, errors
+    assert result.done() and result.result().status == GoalStatus.STATUS_ABORTED
+    assert result.result().result.message == "aborted"
+    assert len(server._goal_handles) == 1 and len(server._xyt_unclocked) == 1  # kept
+
+
 class _FakeFuture:
     def __init__(self) -> None:
         self._done, self._value, self._callbacks = False, None, []

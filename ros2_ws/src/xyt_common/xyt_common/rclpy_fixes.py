@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -77,7 +78,11 @@ class SafeActionServer(ActionServer):
     /clock is stamped 0 and expires as it ends (the simulated clock is epoch-like): a
     calibration_node died so on a warm-up goal. Here an expired goal whose result is not
     set yet is forgotten only once it is (a result request meanwhile is answered), and
-    the result timeout is an hour (RESULT_TIMEOUT_S) rather than 15 minutes.
+    the result timeout is an hour (RESULT_TIMEOUT_S) rather than 15 minutes. A goal
+    stamped 0 (accepted before the node's clock ran) is kept RESULT_TIMEOUT_S of monotonic
+    time after rcl expired it: forgotten as it ended, a result request that came a moment
+    later (a warm-up goal refused at once, on a loaded machine) was answered
+    STATUS_UNKNOWN with an empty result.
 
     Upstream: ros2/rclpy#1236 and #1667; fix proposed in ros2/rclpy#1668 (a lock over
     both registries), in no release. Canary: test_action_server_loses_the_result_...
@@ -89,16 +94,30 @@ class SafeActionServer(ActionServer):
         kwargs.setdefault("result_timeout", self.RESULT_TIMEOUT_S)
         for key, qos in action_qos().items():  # the project's request queue (serving)
             kwargs.setdefault(key, qos)
+        #: goals stamped 0 that rcl expired: uuid -> monotonic time to forget them at
+        self._xyt_unclocked: dict[bytes, float] = {}
         super().__init__(*args, **kwargs)
 
     async def _execute_expire_goals(self, expired_goals: Any) -> None:
+        now = time.monotonic()
+        for uuid, until in list(self._xyt_unclocked.items()):
+            if now >= until:
+                del self._xyt_unclocked[uuid]
+                self._forget_when_done(uuid)
         for goal in expired_goals:
             uuid = bytes(goal.goal_id.uuid)
-            future = self._result_futures.get(uuid)
-            if future is not None and not future.done():
-                future.add_done_callback(lambda _f, u=uuid: self._forget_goal(u))
+            if goal.stamp.sec == 0 and goal.stamp.nanosec == 0:
+                self._xyt_unclocked[uuid] = now + self.RESULT_TIMEOUT_S
                 continue
-            self._forget_goal(uuid)
+            self._forget_when_done(uuid)
+
+    def _forget_when_done(self, uuid: bytes) -> None:
+        """Forget a goal now if its result is set, else as soon as it is."""
+        future = self._result_futures.get(uuid)
+        if future is not None and not future.done():
+            future.add_done_callback(lambda _f, u=uuid: self._forget_goal(u))
+            return
+        self._forget_goal(uuid)
 
     def _forget_goal(self, uuid: bytes) -> None:
         """Drop an expired goal's handle and result future (rclpy's expiry, tolerant)."""
