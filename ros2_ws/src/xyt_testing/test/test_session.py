@@ -295,6 +295,32 @@ def test_design_requests_that_cannot_run_are_refused(bench):
         target_sigma_pairs(["gamma", "tau"], [1e-4])
 
 
+def test_a_designed_classical_run_with_the_extended_model_spreads_theta_for_it(bench):
+    """With error_model "extended" the design keeps at least MIN_EXTENDED_THETAS distinct Θ,
+    so the extended model is identified: a 90 bench s design chose 3 Θ levels, and the
+    commissioning's classical model stayed plain with a note in extra."""
+    import numpy as np
+    from xyt_core.identification.extended_basis import MIN_EXTENDED_THETAS
+    from xyt_core.protocol.session import SessionSettings
+    from xyt_core.records.dataset import read_dataset
+
+    def thetas(outcome):
+        return len(np.unique(read_dataset(outcome.dataset_path).theta))
+
+    state, session, _ = bench
+    with_prior(state)
+    request = ClassicalRequest(design=DESIGN_OPTIMAL, max_bench_s=30.0, seed=1)
+    plain = session("classical", BenchClockedRig(seed=4)).run(run_classical, request)
+    assert thetas(plain) < MIN_EXTENDED_THETAS  # the plain design's few
+    extended = session(
+        "classical", BenchClockedRig(seed=4), settings=SessionSettings(error_model="extended")
+    ).run(run_classical, request)
+    assert thetas(extended) >= MIN_EXTENDED_THETAS
+    cal = extended.calibration
+    assert cal.extended() is not None, cal.extra.get("extended_model_note")
+    assert 0 < extended.bench.predicted_bench_s <= 30.0
+
+
 def test_designed_classical_run_within_a_bench_time_budget(bench):
     state, session, _ = bench
     with_prior(state)

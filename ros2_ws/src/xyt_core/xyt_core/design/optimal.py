@@ -415,6 +415,7 @@ def design_classical(
     frames_options: Sequence[int] = (1, 2),
     max_points: int | None = None,
     max_bench_s: float | None = None,
+    min_thetas: int = 0,
 ) -> Design:
     """Classical measurement points reaching `target_sigma` (γ, L, τ, ζ, u0, v0) in the least time.
 
@@ -422,9 +423,17 @@ def design_classical(
     ``classical_candidates`` (image grid × K Θ levels, each used once) for each K in
     `theta_levels_options`; greedy `criterion`; the cheapest family (K, frames) by
     `timing`. Points are visited level by level in rows of +X (one pre-move per row).
-    Raises DesignError (best_sigma) when no reachable design meets the target.
+    `min_thetas`: only designs with at least that many distinct Θ (the extended error
+    model needs ``extended_basis.MIN_EXTENDED_THETAS``): smaller K are left out (K =
+    `min_thetas` and 1.5 times it when none is left), and so are the paper squares if
+    they have fewer. Raises DesignError (best_sigma) when no reachable design meets the
+    target.
     """
     _check_common(criterion, target_sigma, n_points, max_bench_s)
+    theta_levels_options = tuple(k for k in theta_levels_options if k >= min_thetas) or (
+        min_thetas,
+        (3 * min_thetas) // 2,
+    )
     names = CLASSICAL_PARAMETER_NAMES
     timing = timing or BenchTiming()
     target = _targets(names, target_sigma)
@@ -447,7 +456,7 @@ def design_classical(
             prior, camera, noise, timing, limits, frames, target, n_points, max_points,
             max_bench_s, reference,
         )  # fmt: skip
-        if squares is not None:
+        if squares is not None and len(np.unique(squares["theta"])) >= min_thetas:
             families.append(squares)
     best = _pick("classical", names, families, target, n_points, max_points, max_bench_s,
                  reference)  # fmt: skip

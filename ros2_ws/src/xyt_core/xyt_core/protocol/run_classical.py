@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from xyt_core.identification.extended_basis import EXTENDED_SQUARES
+from xyt_core.identification.extended_basis import EXTENDED_SQUARES, MIN_EXTENDED_THETAS
 from xyt_core.identification.extended_model import ExtendedModel, classical_extended_trajectory
 from xyt_core.identification.extended_selection import select_for_classical
 from xyt_core.identification.solver import identify_classical
@@ -96,7 +96,11 @@ def run_classical(session: CalibrationSession, req: ClassicalRequest) -> Calibra
     if not math.isfinite(scale):
         raise Refused("lambda is unknown: run CalibrateScale (apply) or load a calibration")
     centre = (session.settings.classical_centre_x, session.settings.classical_centre_y)
-    design = _designed(session, "classical", req, req.measurements, CLASSICAL_MEASUREMENTS)
+    # the extended model's terms need Θ spread: a design with fewer distinct Θ would leave
+    # it unidentified (a 90 bench s design chose 3 levels: the model stayed plain)
+    extended = session.settings.error_model == "extended"
+    design = _designed(session, "classical", req, req.measurements, CLASSICAL_MEASUREMENTS,
+                       min_thetas=MIN_EXTENDED_THETAS if extended else 0)  # fmt: skip
     if design is None:
         poses = _classical_poses(session, req, count, squares, side, centre)
     else:
