@@ -74,6 +74,7 @@ import threading
 from pathlib import Path
 
 from xyt_calibration.demo import DemoConfig, run_demo, summary_lines
+from xyt_common.requests import parameter_client, set_parameter
 
 ERROR_TERMS_TOPIC = "/xyt/sim/ground_truth/errors"
 #: calibration_node's error_model before each step (the compensated validations)
@@ -281,25 +282,6 @@ def _cycles(args: argparse.Namespace) -> int:
 
 def _extended_measurements(args: argparse.Namespace) -> int:
     return SMOKE["extended_measurements"] if args.smoke else EXTENDED_MEASUREMENTS
-
-
-def parameter_client(node: object, target: str) -> object:
-    """A client of `target` node's set_parameters service."""
-    from rcl_interfaces.srv import SetParameters
-
-    return node.create_client(SetParameters, f"/{target}/set_parameters")
-
-
-def set_parameter(client: object, name: str, value: object) -> bool:
-    """Set one parameter through a set_parameters client (re-sent after 5 s, 30 s at most);
-    whether the node took it."""
-    from rcl_interfaces.srv import SetParameters
-    from rclpy.parameter import Parameter
-    from xyt_common.requests import call_service
-
-    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
-    got = call_service(client, request, timeout=30.0, what=f"set {name}", resend_after=5.0)
-    return bool(got.results) and got.results[0].successful
 
 
 class ErrorModelSwitch:

@@ -56,10 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.measurements = 6
 
-    from accuracy import set_parameter  # the one helper that sets a node parameter (a sibling)
-    from rcl_interfaces.srv import SetParameters
     from xyt_calibration.self_calib import CalibrationClient, GoalFailed
     from xyt_calibration.sim_graph import SimGraph, graph_node
+    from xyt_common.requests import parameter_client, set_parameter
     from xyt_common.ros_domain import claim_domain_id
 
     work = args.workdir or Path(tempfile.mkdtemp(prefix="xyt-pose-latency-"))
@@ -76,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     graph = SimGraph(time_scale=args.time_scale, params=params, log_dir=work / "logs")
     with graph_node(graph, "pose_latency", sim_time=False) as node:
         client = CalibrationClient(node)
-        setter = node.create_client(SetParameters, "/calibration_node/set_parameters")
+        setter = parameter_client(node, "calibration_node")
         refused = {"classical": {"squares": 5, "measurements": 1}, "scale": {"width": -1.0}}
         for kind, fields in refused.items():  # a fresh client's first goal response can be
             for _ in range(6):  # lost: round-trip a goal the node refuses first

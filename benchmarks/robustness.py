@@ -225,6 +225,22 @@ def _hostile_files(work: Path, tries: int = 500) -> dict:
     }
 
 
+def _identify_size(n: int) -> dict:
+    """benchmarks/identification.py --size n, run as its command (a benchmark imports no
+    other): its per-method figures, {} when it failed."""
+    import subprocess
+
+    script = Path(__file__).with_name("identification.py")
+    cmd = [sys.executable, str(script), "--size", str(n), "--cost", "polished"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=1800)
+    lines = proc.stdout.strip().splitlines()
+    print("\n".join(lines[:-1]), flush=True)
+    if proc.returncode != 0 or not lines:
+        print(f"identification --size {n} failed: {proc.stderr.strip()[-300:]}", flush=True)
+        return {}
+    return json.loads(lines[-1])["size"]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-kill9", action="store_true", help="skip the kill -9 session")
@@ -287,10 +303,8 @@ def main(argv: list[str] | None = None) -> int:
             }
         out.update(_hostile_files(work / "files"))
     if not args.no_size:
-        from identification import size_benchmark
-
         n = 10_000 if args.quick else 100_000
-        res = size_benchmark(n, "polished")
+        res = _identify_size(n)
         ok = [r for r in res.values() if "s" in r]
         out["identify_100k"] = {
             "s": max(r["s"] for r in ok) if ok else None,

@@ -6,7 +6,8 @@ Each rule is its own test, so that a failure names the rule it breaks:
 - no import circle between the modules of the workspace's packages (imports at top
   level and inside functions alike: a lazy import hides a circle, it does not break it);
 - benchmarks import installed packages: no ``sys.path`` edit;
-- no benchmark and no package imports a module of a test folder;
+- no benchmark and no package imports a module of a test folder, and no benchmark imports
+  another (what two share lives in a package);
 - YAML is parsed by ``xyt_core.records.yaml_files.load_yaml`` only (xyt_sim's budgets
   aside: layer 0 imports nothing above it);
 - ``Repeatability`` is built in its home only (``xyt_core.model.uncertainty``: the class
@@ -220,6 +221,17 @@ def test_no_benchmark_or_package_imports_a_test_folder() -> None:
                 if not any(b.startswith(where + " ") for b in bad):
                     bad.append(f"{where} imports {target}")
     assert not bad, f"test folders are not importable code (move it to a package): {bad}"
+
+
+def test_no_benchmark_imports_another() -> None:
+    scripts = {p.stem for p in _benchmarks()}
+    bad = [
+        f"{path.relative_to(ROOT)}:{line} imports {target}"
+        for path in _benchmarks()
+        for target, line in _imports(path, path.stem)
+        if target.split(".")[0] in scripts - {path.stem}
+    ]
+    assert not bad, f"a benchmark runs alone: what two share lives in a package: {bad}"
 
 
 def test_repeatability_is_built_in_its_home_only() -> None:

@@ -10,9 +10,11 @@
   <exec_depend>xyt_core</exec_depend>
   <exec_depend>xyt_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
 
   <test_depend>action_msgs</test_depend>
+  <test_depend>builtin_interfaces</test_depend>
   <test_depend>lifecycle_msgs</test_depend>
   <test_depend>std_msgs</test_depend>
   <test_depend>std_srvs</test_depend>

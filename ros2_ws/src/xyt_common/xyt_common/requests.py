@@ -182,3 +182,22 @@ def send_goal(
     if not handle.accepted:
         raise RuntimeError(f"{what} rejected the goal")
     return handle
+
+
+def parameter_client(node: Any, target: str) -> Any:
+    """A client of the `target` node's set_parameters service."""
+    from rcl_interfaces.srv import SetParameters
+
+    return node.create_client(SetParameters, f"/{target.strip('/')}/set_parameters")
+
+
+def set_parameter(client: Any, name: str, value: Any, timeout: float = 30.0) -> bool:
+    """Set one parameter through a set_parameters `client` (re-sent after RESEND_AFTER: a
+    set is safe to repeat); whether the node took it. RequestTimeout after `timeout` s."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+    got = call_service(client, request, timeout=timeout, what=f"set {name}",
+                       resend_after=RESEND_AFTER)  # fmt: skip
+    return bool(got.results) and got.results[0].successful
