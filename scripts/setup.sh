@@ -91,8 +91,12 @@ BUILD_STAMP="$(cd "$WS/src" && { echo "$SRC_FILES"; hash_of $SRC_FILES; echo "$R
 if [ "$(cat "$VENV/.stamp-build" 2>/dev/null)" != "$BUILD_STAMP" ] || [ ! -f "$WS/install/setup.bash" ]; then
   say "building ros2_ws with colcon (log: $LOG_DIR/colcon.log)"
   if ! (
+    # MAKEFLAGS: colcon's default -jN -lN starts one compile at a time on a machine already
+    # at load N (the interfaces' 223 generated sources then build serially); -jN alone
+    # keeps N going (a user's own MAKEFLAGS is kept)
     cd "$WS" && export PATH="$VENV/bin:$PATH" VIRTUAL_ENV="$VENV" \
-      AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV" _ROS_WHEELS_BOOTSTRAP_COMPLETE= &&
+      AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV" _ROS_WHEELS_BOOTSTRAP_COMPLETE= \
+      MAKEFLAGS="${MAKEFLAGS:--j$(nproc)}" &&
       "$VENV/bin/colcon" build --symlink-install --event-handlers console_cohesion+ \
         --cmake-args -DPython3_EXECUTABLE="$VPY" -DBUILD_TESTING=OFF
   ) >"$LOG_DIR/colcon.log" 2>&1; then
