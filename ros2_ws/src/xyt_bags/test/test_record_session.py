@@ -299,11 +299,15 @@ def test_records_a_topic_found_on_the_graph(ros, recorder_node, tmp_path):
 
 def test_a_live_session_records_every_frame_and_joint_state(ros, tmp_path):
     """A camera (reliable, depth 2, as sim_camera) at 10 fps and joint states at 50 Hz for
-    3 s, both up before record_session (its own process): nothing is lost or dropped."""
+    3 s (the driver's depth: at 10 a loaded machine lost 3 of 150 in transport), both up
+    before record_session (its own process): nothing is lost or dropped."""
     from rclpy.duration import Duration
+    from xyt_common.topics import JOINT_STATES_DEPTH, JOINT_STATES_TOPIC
 
     camera = ros.node.create_publisher(Image, "/camera/image_raw", QoSProfile(depth=2))
-    joints = ros.node.create_publisher(JointState, "/xyt/joint_states", QoSProfile(depth=10))
+    joints = ros.node.create_publisher(
+        JointState, JOINT_STATES_TOPIC, QoSProfile(depth=JOINT_STATES_DEPTH)
+    )
     path = tmp_path / "live"
     args = ["-o", str(path), "--images", "--topics", "/xyt/joint_states"]
     proc = NodeProcess("xyt_bags", "record_session", args, log_dir=tmp_path)

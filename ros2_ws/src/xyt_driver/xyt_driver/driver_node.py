@@ -56,6 +56,7 @@ from sensor_msgs.msg import JointState
 from xyt_common.instance_lock import InstanceLock, InstanceLockError, port_lock_path
 from xyt_common.node_runner import parameter_help, run_node
 from xyt_common.rclpy_fixes import guard_lifecycle_transitions
+from xyt_common.topics import JOINT_STATES_DEPTH, JOINT_STATES_TOPIC
 
 from xyt_driver.controller_backend import ControllerStageBackend
 from xyt_driver.driver_config import PARAMETERS, DriverConfig
@@ -111,7 +112,7 @@ class DriverNode(LifecycleNode):
 
         connect_group = MutuallyExclusiveCallbackGroup()  # retries never hold up the polling
         group = ReentrantCallbackGroup()
-        self._joint_pub = self.create_publisher(JointState, "/xyt/joint_states", 10)
+        self._joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, JOINT_STATES_DEPTH)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         # The serial polling runs on a thread of its own, on a fixed schedule: as an
         # executor timer, each cycle waited for the multi-threaded executor (its wait

@@ -50,6 +50,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, Temperature
 from xyt_common.node_runner import parameter_help, run_node
 from xyt_common.rclpy_fixes import take_over_clock
+from xyt_common.topics import JOINT_STATES_DEPTH, JOINT_STATES_TOPIC
 from xyt_core.model.names import AXES, JOINT_NAMES
 from xyt_sim.budget import ErrorBudget
 
@@ -113,7 +114,7 @@ class SimStage(Node):
         self._origin_pending = not p["publish_clock"]
         if p["publish_clock"]:
             self.stage.time_origin_s = self._sim0
-        self.joint_pub = self.create_publisher(JointState, "/xyt/joint_states", 10)
+        self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, JOINT_STATES_DEPTH)
         self.truth_pub = self.create_publisher(PointStamped, "/xyt/sim/ground_truth/tool_tip", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.temperature_pub = self.create_publisher(Temperature, TEMPERATURE_TOPIC, 10)
