@@ -355,7 +355,7 @@ def _show_no_prior(entry):
 
 
 #: per budget, the commissioning's per-step options: the defaults (the paper's 72 poses, a
-#: 90 bench s classical design, 30 cycles), --quick and --smoke sizes
+#: 70 bench s classical design, 30 cycles), --quick and --smoke sizes
 COMMISSION_SIZES = {
     "full": {},
     "quick": {"self_poses": 24, "self_theta_step": math.radians(15.0), "cycles": 5,

@@ -11,6 +11,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from xyt_core.protocol.commissioning import CLASSICAL_BENCH_S
+
 __all__ = [
     "StepBars",
     "add_arguments",
@@ -33,8 +35,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "trajectory (optimal)")  # fmt: skip
     p.add_argument("--measurements", type=int, default=0,
                    help="classical measurements (paper: 1081; optimal: the budget's)")  # fmt: skip
-    p.add_argument("--max-bench-s", type=float, default=0.0,
-                   help="classical design's bench-time budget [s] (90)")  # fmt: skip
+    p.add_argument(
+        "--max-bench-s",
+        type=float,
+        default=0.0,
+        help=f"classical design's bench-time budget [s] ({CLASSICAL_BENCH_S:g})",
+    )
     p.add_argument("--error-model", choices=("extended", "plain"), default="extended",
                    help="classical calibration's error model (extended)")  # fmt: skip
     p.add_argument("--cycles", type=int, default=30, help="ISO 9283 cycles per validation (30)")

@@ -72,8 +72,9 @@ __all__ = [
 STEPS = ("reference", "scale", "self", "validate-self", "classical", "validate-classical",
          "activate")  # fmt: skip
 #: [s] the classical design's default bench-time budget: the whole commissioning of the
-#: `bench` budget's simulator in about 5 bench minutes (benchmarks/calibration_sim.py)
-CLASSICAL_BENCH_S = 90.0
+#: `bench` budget's simulator within 5 bench minutes (benchmarks/calibration_sim.py: 90 s
+#: gave 314.5 s in all at time scale 1, the two 30-cycle validations 186 s of it)
+CLASSICAL_BENCH_S = 70.0
 RECORD_VERSION = 1
 #: the largest commissioning record read back [bytes]
 MAX_RECORD_BYTES = 1_000_000
