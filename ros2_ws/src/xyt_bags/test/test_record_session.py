@@ -298,16 +298,13 @@ def test_records_a_topic_found_on_the_graph(ros, recorder_node, tmp_path):
 
 
 def test_a_live_session_records_every_frame_and_joint_state(ros, tmp_path):
-    """A camera (reliable, the camera nodes' depth: at 2 an idle run lost 1 of 30 frames)
-    at 10 fps and joint states at 50 Hz for 3 s (the driver's depth: at 10 a loaded
-    machine lost 3 of 150 in transport), both up before record_session (its own process):
-    nothing is lost or dropped."""
+    """A camera (reliable, depth 2, as sim_camera) at 10 fps and joint states at 50 Hz for
+    3 s (the driver's depth: at 10 a loaded machine lost 3 of 150 in transport), both up
+    before record_session (its own process): nothing is lost or dropped."""
     from rclpy.duration import Duration
-    from xyt_common.topics import CAMERA_IMAGE_DEPTH, JOINT_STATES_DEPTH, JOINT_STATES_TOPIC
+    from xyt_common.topics import JOINT_STATES_DEPTH, JOINT_STATES_TOPIC
 
-    camera = ros.node.create_publisher(
-        Image, "/camera/image_raw", QoSProfile(depth=CAMERA_IMAGE_DEPTH)
-    )
+    camera = ros.node.create_publisher(Image, "/camera/image_raw", QoSProfile(depth=2))
     joints = ros.node.create_publisher(
         JointState, JOINT_STATES_TOPIC, QoSProfile(depth=JOINT_STATES_DEPTH)
     )

@@ -28,7 +28,6 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 from xyt_common.node_runner import parameter_help, run_node
-from xyt_common.topics import CAMERA_IMAGE_DEPTH
 
 from xyt_vision.camera_backend import Aoi, CameraBackend, CameraFrame, ParameterRefused
 from xyt_vision.camera_stream import CameraStream
@@ -121,7 +120,7 @@ class CameraNode(Node):
         self.backend = make_backend(self.kind, settings, clock)
         self.mapper = StampMapper(latency_s=float(self.get_parameter("latency_s").value))
         qos = (
-            QoSProfile(depth=CAMERA_IMAGE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+            QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
             if bool(self.get_parameter("reliable").value)
             else qos_profile_sensor_data
         )

@@ -27,7 +27,6 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 from xyt_common.guard import guard_subscription
-from xyt_common.topics import CAMERA_IMAGE_DEPTH
 
 from xyt_vision.camera_backend import CameraError, DeviceNotFound
 from xyt_vision.camera_node import frame_messages
@@ -36,7 +35,7 @@ from xyt_vision.recorded_backend import EndOfRecording, RecordedBackend
 
 NODE_NAME = "image_publisher"
 IMAGE_TOPIC = "/camera/image_raw"
-IMAGE_QOS = QoSProfile(depth=CAMERA_IMAGE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+IMAGE_QOS = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
 """Images go out reliably: compatible with best-effort (sensor-data) and reliable readers."""
 ACK_WAIT = 5.0  # [s, wall] longest hold of a frame for the acknowledgement of the last
 

@@ -52,7 +52,6 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from sensor_msgs.msg import CameraInfo, Image
 from xyt_common.guard import guard_subscription
 from xyt_common.node_runner import parameter_help, run_node
-from xyt_common.topics import CAMERA_IMAGE_DEPTH
 from xyt_core.model.paper import PAPER_CAMERA
 from xyt_core.records.errors import ParameterError
 from xyt_sim.budget import ErrorBudget, budget_from_parameters
@@ -75,7 +74,7 @@ from xyt_vision.sim_backend import SIM_PARAMETERS, SimBackend
 NODE_NAME = "sim_camera"
 TOOL_TIP_TOPIC = "/xyt/sim/ground_truth/tool_tip"
 IMAGE_TOPIC = "/camera/image_raw"
-IMAGE_QOS = QoSProfile(depth=CAMERA_IMAGE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+IMAGE_QOS = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
 """Images go out reliably: compatible with best-effort (sensor-data) and reliable readers."""
 ERROR_TERMS_TOPIC = "/xyt/sim/ground_truth/errors"
 ERROR_TERMS_QOS = QoSProfile(
