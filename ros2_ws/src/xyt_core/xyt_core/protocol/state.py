@@ -188,7 +188,7 @@ class CalibrationState:
         self.scale_zeta_sigma: float = math.nan
         self.busy: str | None = None  # the sequence running, if any
         self._busy_lock = threading.Lock()
-        #: (calibration, drift history key, its fitted drift model): `_drift_fit`
+        #: (calibration, its fitted drift model): `_drift_fit`
         self._drift_cache: tuple[Calibration, DriftFit | None] | None = None
 
     def load(self) -> Calibration | None:
